@@ -261,6 +261,40 @@ def test_relabel_swap_by_picking_with_undo(qtbot, tmp_path, shared):
     assert np.allclose(win.session.load("labelled").positions[410, t], c0.positions[410, t])
 
 
+def test_assign_an_unlabelled_point_by_picking_with_undo(qtbot, tmp_path, shared):
+    """A point of the labeller's input that no labelled marker holds is drawn, can be
+    picked and assigned to a marker: it is followed through the range, undoably."""
+    from workbench.io import read_c3d, write_c3d
+
+    root = make_session(tmp_path / "s", labelled=True)
+    src = read_c3d(root / "capture.c3d")
+    j = src.index("R_INDEX_NAIL")  # the labelled capture's gap 100..159 is measured here
+    a, b = src.positions[99, j], src.positions[160, j]
+    src.positions[100:160, j] = a + (np.arange(1, 61) / 61.0)[:, None] * (b - a)
+    write_c3d(root / "capture.c3d", src)
+    win = open_window(qtbot, shared, root)
+    tv = win.trajectories
+    assert tv.kind == "labelled" and tv.source is not None
+    win.timeline.set_time(130 / src.rate)
+    assert tv.counts()["unlabelled"] == 1
+    tv._picked(src.positions[130, j] + np.array([2.0, 1.0, -2.0]))
+    assert tv.picked_point is not None and tv.selected_marker is None
+    assert "unlabelled point" in tv.sel_label.text()
+    tv.swap_with.setCurrentText("R_INDEX_NAIL")
+    tv.set_swap_range(90, 170)
+    qtbot.mouseClick(tv.assign_button, Qt.MouseButton.LeftButton)
+    assert win.settle(30)
+    c1 = win.session.load("labelled")
+    assert np.allclose(c1.positions[100:160, j], src.positions[100:160, j], atol=1e-3)
+    assert not c1.filled[100:160, j].any()
+    assert tv.counts()["unlabelled"] == 0
+    assert json.loads((root / "out" / "edits.json").read_text())["labelled"][-1]["op"] == "assign_points"
+    win.undo_action.trigger()
+    assert win.settle(30)
+    assert np.isnan(win.session.load("labelled").positions[130, j]).all()
+    assert tv.counts()["unlabelled"] == 1
+
+
 def test_errors_show_one_line_and_never_crash(qtbot, tmp_path, shared):
     win = shared[0]
     win.errors.clear()

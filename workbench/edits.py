@@ -115,3 +115,24 @@ def _assign_marker(capture, edit: dict):
     capture.residuals[rows, b] = capture.residuals[rows, a]
     capture.residuals[rows, a] = np.nan
     return capture
+
+
+@register_edit_op("labelled", "assign_points")
+def _assign_points(capture, edit: dict):
+    """Give marker `target` the measured `positions` at the labelled capture's rows
+    `frames`: an unlabelled point picked by the user and followed through its frames
+    (`workbench.relabel.trace_point`). The target's own points there are replaced; the
+    new points count as measured (not filled)."""
+    import numpy as np
+
+    j = capture.index(str(edit["target"]))
+    rows = np.asarray(edit["frames"], dtype=int)
+    pos = np.asarray(edit["positions"], dtype=float).reshape(-1, 3)
+    if len(rows) != len(pos):
+        raise ValueError("assign_points needs one position per frame")
+    ok = (rows >= 0) & (rows < capture.n_frames)
+    rows, pos = rows[ok], pos[ok]
+    capture.positions[rows, j] = pos
+    capture.filled[rows, j] = False
+    capture.residuals[rows, j] = 1.0
+    return capture

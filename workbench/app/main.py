@@ -24,6 +24,7 @@ from PyQt6.QtWidgets import (QApplication, QDockWidget, QFileDialog, QLabel, QMa
                              QWidget)
 
 from ..errors import InputError
+from ..relabel import assign_points_edit, trace_point
 from ..session import Session
 from ..stages import Problem, registry
 from .compute import event_times, roll_notes
@@ -128,6 +129,7 @@ class MainWindow(QMainWindow):
         self.score_view.noteSelected.connect(lambda e, p, h: self.explain([(e, p, h)]))
         self.trajectories.swapRequested.connect(self.swap_markers)
         self.trajectories.assignRequested.connect(self.assign_marker)
+        self.trajectories.assignPointRequested.connect(self.assign_point)
         self.trajectories.captureChanged.connect(self._capture_shown)
 
     def _build_docks(self) -> None:
@@ -699,6 +701,23 @@ class MainWindow(QMainWindow):
                        {"op": "assign_marker", "source": source, "target": target,
                         "start": int(first), "end": int(last)},
                        f"Assign {source}'s points to {target} over frames {first}–{last}", self._edited)
+
+    def assign_point(self, target: str, frame: int, point, first: int, last: int) -> None:
+        """Manual relabel: an unlabelled point picked at `frame` (of the labeller's input
+        capture), followed through frames first..last, becomes marker `target` there."""
+        tv = self.trajectories
+        if self.session is None or tv.kind != "labelled" or tv.source is None:
+            return
+        frames, pos = trace_point(tv.source, tv.capture, frame, point, first, last)
+        if len(frames) == 0:
+            self.show_error("no unlabelled point there to assign")
+            return
+        edit = assign_points_edit(target, tv.source, tv.capture, frames, pos)
+        self.undo.push(self.session, "labelled", edit,
+                       f"Assign an unlabelled point to {target} over frames "
+                       f"{edit['frames'][0]}–{edit['frames'][-1]} ({len(frames)} frames)", self._edited)
+        self.show_message(f"{target}: {len(frames)} points assigned (frames {edit['frames'][0]}–"
+                          f"{edit['frames'][-1]})")
 
     def _edited(self, kind: str) -> None:
         if self.session is None:

@@ -14,7 +14,10 @@ hands' bounding box around the current time with the key tops under them, and fo
 the hands as the time moves (keeping the orientation and zoom the user chose).
 
 Manual relabel (undoable edits of the labelled capture): swap two markers over a frame
-range, or assign the selected marker's points to another marker over a frame range."""
+range, assign the selected marker's points to another marker over a frame range, or pick
+an *unlabelled* point — a point of the capture the labeller read that no marker holds,
+drawn as an orange dot — and assign it to a marker: it is followed through the frames
+of the range (`workbench.relabel`)."""
 
 from __future__ import annotations
 
@@ -25,6 +28,7 @@ from PyQt6.QtWidgets import (QSizePolicy, QCheckBox, QComboBox, QDoubleSpinBox, 
                              QPushButton, QVBoxLayout, QWidget)
 
 from ...model import Capture
+from ...relabel import unlabelled_points
 from ..colors import FILLED_RGB, GAP_RGB, marker_rgb
 from ..clocks import ClockMap, clock_of
 from ..compute import dashes, frame_span, framing_box, hand_marker_mask, window_geometry
@@ -41,6 +45,7 @@ class TrajectoriesView(QWidget):
     markerPicked = pyqtSignal(str)
     swapRequested = pyqtSignal(str, str, int, int)  # marker a, marker b, first, last frame
     assignRequested = pyqtSignal(str, str, int, int)  # source marker, target marker, first, last
+    assignPointRequested = pyqtSignal(str, int, object, int, int)  # target, source frame, xyz, first, last
     captureChanged = pyqtSignal(object)  # the user chose another capture to show
 
     def __init__(self, parent=None) -> None:
@@ -68,6 +73,12 @@ class TrajectoriesView(QWidget):
         self.show_keys.setChecked(True)
         self.show_keys.toggled.connect(self._keys_toggled)
         bar.addWidget(self.show_keys)
+        self.show_unlabelled = QCheckBox("unlabelled")
+        self.show_unlabelled.setToolTip("Points of the capture the labeller read that no marker "
+                                        "holds (orange): click one to assign it to a marker")
+        self.show_unlabelled.setChecked(True)
+        self.show_unlabelled.toggled.connect(lambda _on: self.update_frame())
+        bar.addWidget(self.show_unlabelled)
         self.follow = QCheckBox("follow")
         self.follow.setToolTip("Keep the hands in frame as the time moves")
         self.follow.setChecked(True)
@@ -106,7 +117,8 @@ class TrajectoriesView(QWidget):
         self.assign_button = QPushButton("Assign")
         self.assign_button.setToolTip("Give the selected marker's points over the frames to the "
                                       "marker chosen on the left (the selected one is left with a "
-                                      "gap there; Edit → Undo reverts)")
+                                      "gap there), or a picked unlabelled point, followed through "
+                                      "the frames, to that marker (Edit → Undo reverts)")
         self.assign_button.clicked.connect(self._assign_clicked)
         rel.addWidget(self.assign_button)
         lay.addLayout(rel)
@@ -138,6 +150,8 @@ class TrajectoriesView(QWidget):
                               style="wireframe", line_width=2)
         self.l_raw = Layer(self.plotter, color=(0.75, 0.75, 0.75), render_points_as_spheres=True,
                            point_size=8)
+        self.l_unlabelled = Layer(self.plotter, color=(1.0, 0.55, 0.1), render_points_as_spheres=True,
+                                  point_size=9)
         self.l_missing = Layer(self.plotter, color=GAP_RGB, render_points_as_spheres=True,
                                point_size=14, opacity=0.45)
         self.l_selected = Layer(self.plotter, color=(1.0, 1.0, 0.3), render_points_as_spheres=True,
@@ -153,6 +167,8 @@ class TrajectoriesView(QWidget):
         self.kind: str | None = None
         self.time = 0.0
         self.selected_marker: str | None = None
+        self.source: Capture | None = None  # the capture the labeller read (unlabelled points)
+        self.picked_point: tuple[int, np.ndarray] | None = None  # (source frame, xyz)
         self._colours: list[tuple] = []
         self.clock_map = ClockMap.identity()
         self._focus, self._span = None, None
@@ -176,6 +192,9 @@ class TrajectoriesView(QWidget):
                      keep: bool = True) -> None:
         """Show these captures; keep the one shown (if `keep` and still there) or `prefer`."""
         self.captures = dict(captures)
+        # the labeller reads the raw capture when there is one (plugins/labeller/stage.py)
+        self.source = self.captures.get("raw_capture") or self.captures.get("system_capture")
+        self.picked_point = None
         current = self.kind if keep and self.kind in self.captures else prefer
         self.which.blockSignals(True)
         self.which.clear()
@@ -201,10 +220,11 @@ class TrajectoriesView(QWidget):
             self.title.setText("<b>Trajectories</b> — no capture")
             self.clock_text.SetText(0, "")
             for l in (self.l_paths, self.l_filled_paths, self.l_gaps, self.l_points, self.l_filled,
-                      self.l_raw, self.l_selected, self.l_missing):
+                      self.l_raw, self.l_selected, self.l_missing, self.l_unlabelled):
                 l.set(None)
             self._redraw()
             return
+        self.picked_point = None
         self.placeholder.SetVisibility(False)
         self._colours = [marker_rgb(n) for n in c.names]
         self._present = c.present
@@ -340,7 +360,7 @@ class TrajectoriesView(QWidget):
         if c.is_raw:
             self.l_raw.set(points(pos[pres]))
             for l in (self.l_paths, self.l_filled_paths, self.l_gaps, self.l_points, self.l_filled,
-                      self.l_missing):
+                      self.l_missing, self.l_unlabelled):
                 l.set(None)
             self._redraw()
             return
@@ -368,24 +388,69 @@ class TrajectoriesView(QWidget):
             self.l_filled.set(cubes)
         else:
             self.l_filled.set(None)
+        loose = self.unlabelled_now() if inside else np.zeros((0, 3))
+        self.l_unlabelled.set(points(loose) if len(loose) else None)
         self._draw_selected(fi, pres)
         if self.follow.isChecked():
             self._follow()
         self._redraw()
 
+    def source_frame(self) -> int | None:
+        """Frame of the labeller's input capture at the current time (same clock as the
+        labelled capture), or None when there is none or the time is outside it."""
+        c, s = self.capture, self.source
+        if c is None or s is None or self.kind != "labelled":
+            return None
+        f = self.frame_at(self.time) + c.first_frame - s.first_frame
+        return f if 0 <= f < s.n_frames else None
+
+    def unlabelled_now(self) -> np.ndarray:
+        """k × 3: the unlabelled points at the current time (empty unless the labelled
+        capture is shown with its input capture and the layer is on)."""
+        f = self.source_frame()
+        if f is None or not self.show_unlabelled.isChecked():
+            return np.zeros((0, 3))
+        return unlabelled_points(self.source, self.capture, f)
+
     # -------------------------------------------------------------- selection
     def _picked(self, point, *_args) -> None:
-        """A click in the scene: select the marker nearest to the picked point now."""
+        """A click in the scene: select the marker, or the unlabelled point, nearest to
+        the picked point now."""
         c = self.capture
         if c is None or point is None or c.is_raw:
             return
+        p = np.asarray(point, dtype=float)
         f = min(max(self.frame_at(self.time), 0), c.n_frames - 1)
-        d = np.linalg.norm(c.positions[f] - np.asarray(point, dtype=float), axis=1)
+        d = np.linalg.norm(c.positions[f] - p, axis=1)
         d = np.where(np.isfinite(d), d, np.inf)
         j = int(np.argmin(d))
+        loose = self.unlabelled_now()
+        if len(loose):
+            dl = np.linalg.norm(loose - p, axis=1)
+            k = int(np.argmin(dl))
+            if dl[k] <= 25.0 and dl[k] < d[j]:
+                self.pick_unlabelled(loose[k])
+                return
         if d[j] <= 25.0:
             self.select_marker(c.names[j])
             self.markerPicked.emit(c.names[j])
+
+    def pick_unlabelled(self, point) -> None:
+        """Select an unlabelled point at the current time (to assign it to a marker)."""
+        f = self.source_frame()
+        if f is None:
+            return
+        self.picked_point = (f, np.asarray(point, dtype=float))
+        self.selected_marker = None
+        x, y, z = self.picked_point[1]
+        self.sel_label.setText(f"unlabelled point ({x:.0f}, {y:.0f}, {z:.0f}) at frame {f}: choose "
+                               "its marker, then Assign")
+        c = self.capture
+        if c is not None and not (self.swap_start.value() or self.swap_end.value()):
+            half = int(round(self.window.value() * c.rate))
+            g = self.frame_at(self.time)
+            self.set_swap_range(max(g - half, 0), g + half)
+        self.update_frame()
 
     def set_swap_range(self, first: int, last: int) -> None:
         self.swap_start.setValue(int(first))
@@ -400,7 +465,16 @@ class TrajectoriesView(QWidget):
         self.swapRequested.emit(a, b, s, e)
 
     def _assign_clicked(self) -> None:
-        a, b = self.selected_marker, self.swap_with.currentText()
+        b = self.swap_with.currentText()
+        if self.picked_point is not None and b:
+            s, e = sorted((self.swap_start.value(), self.swap_end.value()))
+            c, src = self.capture, self.source
+            shift = c.first_frame - src.first_frame  # labelled rows → source frames
+            f, p = self.picked_point
+            self.picked_point = None
+            self.assignPointRequested.emit(b, f, p, s + shift, e + shift)
+            return
+        a = self.selected_marker
         if not a or not b or a == b:
             self.sel_label.setText("select a point, then the marker to assign it to")
             return
@@ -409,6 +483,8 @@ class TrajectoriesView(QWidget):
 
     def select_marker(self, name: str | None, focus: bool = False) -> None:
         self.selected_marker = name
+        if name:
+            self.picked_point = None
         c = self.capture
         if name:
             self.sel_label.setText(f"selected <b>{name}</b>")
@@ -437,6 +513,9 @@ class TrajectoriesView(QWidget):
             self.plotter.remove_actor(self._label_actor)
             self._label_actor = None
         name = self.selected_marker
+        if self.picked_point is not None and self.source_frame() == self.picked_point[0]:
+            self.l_selected.set(points(self.picked_point[1][None]))
+            return
         if c is None or name not in c.names:
             self.l_selected.set(None)
             return
@@ -455,4 +534,4 @@ class TrajectoriesView(QWidget):
         return {"points": self.l_points.n_points, "paths": self.l_paths.n_points,
                 "filled_paths": self.l_filled_paths.n_points, "gaps": self.l_gaps.n_points,
                 "filled_points": self.l_filled.n_points, "raw": self.l_raw.n_points,
-                "missing_now": self.l_missing.n_points}
+                "missing_now": self.l_missing.n_points, "unlabelled": self.l_unlabelled.n_points}
