@@ -421,6 +421,29 @@ def test_finger_edit_is_a_constraint_with_undo_and_a_breakdown(qtbot, tmp_path, 
     assert win.settle(30)
     assert [n.finger for n in win.data.fingering.notes] == [n.finger for n in solved.notes]
     assert not sv.pinned
+    # pins typed into the panel are an edit too: a finger edit afterwards adds to them
+    j = next(k for k in range(len(solved.notes)) if k != i and solved.notes[k].finger not in (None, 2)
+             and solved.notes[k].channel == 0)
+    box = panel.widgets["pins"]
+    box.setText(f"{j}:2")
+    box.editingFinished.emit()
+    qtbot.waitUntil(lambda: _finger_record(win) == f"{j}:2", timeout=WAIT_MS)
+    assert win.settle(30)
+    assert win.data.fingering.notes[j].finger == 2
+    sv.select_note(*key)
+    sv.setFocus()
+    qtbot.keyClick(sv, str(new))
+    both = ", ".join(f"{a}:{b}" for a, b in sorted({i: new, j: 2}.items()))
+    qtbot.waitUntil(lambda: _finger_record(win) == both, timeout=WAIT_MS)
+    assert win.settle(30)
+    assert box.text() == both
+    assert [e["op"] for e in json.loads((root / "out" / "edits.json").read_text())["fingering"]] == \
+        ["set_pins", "set_finger"]
+    win.undo_action.trigger()  # undo the finger edit: the typed pin stays
+    qtbot.waitUntil(lambda: _finger_record(win) == f"{j}:2", timeout=WAIT_MS)
+    box.setText("nonsense")
+    box.editingFinished.emit()
+    assert "is not NOTE:FINGER" in win.errors[-1]
 
 
 def test_capture_clock_mapped_through_the_sync_and_the_keystroke_lane(qtbot, tmp_path, shared):

@@ -136,3 +136,46 @@ def _assign_points(capture, edit: dict):
     capture.filled[rows, j] = False
     capture.residuals[rows, j] = 1.0
     return capture
+
+
+# --- finger pins: the fingering edits' meaning, shared by the app and the stage -------
+def parse_pins(text: str, source: str | None = None) -> dict[int, int]:
+    """`"12:3, 40:-2"` → {12: 3, 40: -2} (note index → finger; the sign is the hand's)."""
+    from .errors import InputError
+
+    pins: dict[int, int] = {}
+    for part in (text or "").replace(";", ",").split(","):
+        part = part.strip()
+        if not part:
+            continue
+        try:
+            i, f = (int(x) for x in part.split(":"))
+        except ValueError:
+            raise InputError(source, f"pins: '{part}' is not NOTE:FINGER") from None
+        if i < 0 or not 1 <= abs(f) <= 5:
+            raise InputError(source, f"pins: '{part}' needs a note index ≥ 0 and a finger 1..5")
+        pins[i] = f
+    return pins
+
+
+def format_pins(pins: dict[int, int]) -> str:
+    """The fingering stage's `pins` parameter text: `NOTE:FINGER, …`."""
+    return ", ".join(f"{i}:{f}" for i, f in sorted(pins.items()))
+
+
+def pins_from_edits(edits: list[dict]) -> dict[int, int]:
+    """Note index → finger that the fingering edits (in order) amount to: `set_finger`
+    sets one pin (a finger of 0 or None removes it), `set_pins` replaces them all (the
+    pins a user typed into the stage's parameter)."""
+    pins: dict[int, int] = {}
+    for e in edits:
+        op = e.get("op")
+        if op == "set_pins":
+            pins = {int(i): int(f) for i, f in e.get("pins", [])}
+        elif op == "set_finger":
+            f = e.get("finger")
+            if f:
+                pins[int(e["note"])] = int(f)
+            else:
+                pins.pop(int(e["note"]), None)
+    return pins

@@ -6,7 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Annotated, Any
 
-from workbench.edits import register_edit_op
+from workbench.edits import parse_pins, register_edit_op
 from workbench.errors import InputError
 from workbench.model import Score
 from workbench.stages import Param, Progress, Stage, StageResult
@@ -37,42 +37,6 @@ class FingeringParams:
                                "in the output's order; the app writes this from your finger edits)")] = ""
 
 
-def parse_pins(text: str, source: str | None = None) -> dict[int, int]:
-    """`"12:3, 40:-2"` → {12: 3, 40: -2} (note index → finger; the sign is the hand's)."""
-    pins: dict[int, int] = {}
-    for part in (text or "").replace(";", ",").split(","):
-        part = part.strip()
-        if not part:
-            continue
-        try:
-            i, f = (int(x) for x in part.split(":"))
-        except ValueError:
-            raise InputError(source, f"pins: '{part}' is not NOTE:FINGER") from None
-        if i < 0 or not 1 <= abs(f) <= 5:
-            raise InputError(source, f"pins: '{part}' needs a note index ≥ 0 and a finger 1..5")
-        pins[i] = f
-    return pins
-
-
-def format_pins(pins: dict[int, int]) -> str:
-    return ", ".join(f"{i}:{f}" for i, f in sorted(pins.items()))
-
-
-def pins_from_edits(edits: list[dict]) -> dict[int, int]:
-    """The pins that a list of `set_finger` edits (in order) amount to; a finger of 0 or
-    None removes a pin."""
-    pins: dict[int, int] = {}
-    for e in edits:
-        if e.get("op") != "set_finger":
-            continue
-        f = e.get("finger")
-        if f:
-            pins[int(e["note"])] = int(f)
-        else:
-            pins.pop(int(e["note"]), None)
-    return pins
-
-
 @register_edit_op("fingering", "set_finger")
 def _set_finger(fingering, edit: dict):
     """A finger the user set on note `note` (index in the fingering's note list). The
@@ -86,6 +50,15 @@ def _set_finger(fingering, edit: dict):
         n = fingering.notes[i]
         f = abs(int(f)) * (-1 if n.channel == 1 else 1)
         fingering.notes[i] = n.with_finger(f)
+    return fingering
+
+
+@register_edit_op("fingering", "set_pins")
+def _set_pins(fingering, edit: dict):
+    """The pins a user typed into the `pins` parameter, as one edit (so finger edits
+    made after it add to them): on load each pinned note shows its finger."""
+    for i, f in edit.get("pins", []):
+        _set_finger(fingering, {"note": i, "finger": f})
     return fingering
 
 

@@ -2,9 +2,10 @@
 
 A finger the user sets is stored as an edit `("fingering", "set_finger")` with the note's
 index in the fingering's note list (the score's notes in id order, which is the order the
-fingering stage writes them) and the finger. The fingering stage takes the edits as its
-`pins` parameter (constraints of its dynamic programme), so a re-run re-solves the rest of
-the score around them.
+fingering stage writes them) and the finger; pins typed into the stage's `pins` parameter
+become one `set_pins` edit, so later finger edits add to them. The fingering stage takes
+the edits as its `pins` parameter (constraints of its dynamic programme), so a re-run
+re-solves the rest of the score around them.
 
 The breakdown of a transition comes from the stage's own solver (`make_solver` on the
 stage class, `FingeringSolver.solve(pins)` and `.breakdown(note_index)`), prepared once
@@ -16,6 +17,7 @@ from __future__ import annotations
 import threading
 from typing import Any
 
+from ..edits import format_pins, parse_pins, pins_from_edits  # noqa: F401 (the app's pin helpers)
 from ..model import Score
 from ..model.keyboard import note_name
 from ..stages import params_dict
@@ -32,25 +34,6 @@ def note_indices(score: Score) -> dict[NoteKey, int]:
         for n in e.notes:
             out.setdefault((e.index, n.pitch, n.hand), pos[n.id])
     return out
-
-
-def pins_from_edits(edits: list[dict]) -> dict[int, int]:
-    """Note index → finger that the `set_finger` edits (in order) amount to; a finger of
-    0 removes the pin."""
-    pins: dict[int, int] = {}
-    for e in edits:
-        if e.get("op") != "set_finger":
-            continue
-        if e.get("finger"):
-            pins[int(e["note"])] = int(e["finger"])
-        else:
-            pins.pop(int(e["note"]), None)
-    return pins
-
-
-def format_pins(pins: dict[int, int]) -> str:
-    """The stage's `pins` parameter text: `NOTE:FINGER, …`."""
-    return ", ".join(f"{i}:{f}" for i, f in sorted(pins.items()))
 
 
 def pinned_keys(score: Score | None, edits: list[dict]) -> set[NoteKey]:

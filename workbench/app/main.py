@@ -29,8 +29,8 @@ from ..session import Session
 from ..stages import Problem, registry
 from .compute import event_times, roll_notes
 from .data import ViewData, load_view_data
-from .fingering_edit import (Explainer, event_keys, format_pins, note_indices, pinned_keys,
-                             pins_from_edits, supports_pins)
+from .fingering_edit import (Explainer, event_keys, format_pins, note_indices, parse_pins,
+                             pinned_keys, pins_from_edits, supports_pins)
 from .jobs import JobManager, error_line
 from .live import PreparedCache, has_weight_curve, live_solve, weight_curve
 from .pipeline_panel import PipelinePanel, stage_statuses
@@ -650,6 +650,20 @@ class MainWindow(QMainWindow):
                                                    "finger": int(finger) * (-1 if hand == 1 else 1)},
                        what, self._edited)
 
+    def _pins_typed(self, text: str) -> None:
+        """Pins typed into the fingering stage's panel: one undoable `set_pins` edit, so
+        finger edits made in the score view afterwards add to them rather than replace them."""
+        try:
+            pins = parse_pins(text, "pins")
+        except InputError as exc:
+            self.show_error(error_line(exc))
+            return
+        if pins == pins_from_edits(self.session.edits.for_kind("fingering")):
+            return
+        self.undo.push(self.session, "fingering",
+                       {"op": "set_pins", "pins": [[i, f] for i, f in sorted(pins.items())]},
+                       f"Set the pins to {format_pins(pins) or 'none'}", self._edited)
+
     def _resolve_fingering(self) -> None:
         """Pins from the finger edits into the stage's parameters, then re-solve."""
         stage = self._fingering_stage()
@@ -740,6 +754,10 @@ class MainWindow(QMainWindow):
     # ================================================================= runs
     def param_changed(self, stage: str, name: str, value: Any) -> None:
         if self.session is None:
+            return
+        fs = self._fingering_stage()
+        if fs is not None and stage == fs.name and name == "pins":
+            self._pins_typed(str(value or ""))
             return
         try:
             self.session.set_stage_params(stage, {name: value})
