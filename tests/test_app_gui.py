@@ -289,6 +289,16 @@ def test_assign_an_unlabelled_point_by_picking_with_undo(qtbot, tmp_path, shared
     assert not c1.filled[100:160, j].any()
     assert tv.counts()["unlabelled"] == 0
     assert json.loads((root / "out" / "edits.json").read_text())["labelled"][-1]["op"] == "assign_points"
+    from workbench.io import read_c3d as _read
+
+    assert win.export_output("labelled", tmp_path / "edited.c3d")  # File → Export edited output
+    assert np.allclose(_read(tmp_path / "edited.c3d").positions[100:160, j], src.positions[100:160, j],
+                       atol=0.05)
+    assert not win.export_output("labelled", root / "capture.c3d")  # never over a session file
+    assert "file of the session" in win.errors[-1]
+    win._fill_export_menu()
+    acts = {a.text(): a.isEnabled() for a in win.export_menu.actions()}
+    assert acts["Labelled capture (C3D)…"] and acts["Onsets (CSV)…"] and len(acts) == 3
     win.undo_action.trigger()
     assert win.settle(30)
     assert np.isnan(win.session.load("labelled").positions[130, j]).all()

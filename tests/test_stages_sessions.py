@@ -139,3 +139,32 @@ def test_session_errors_are_input_errors(tmp_path):
     (tmp_path / "bad" / "session.toml").write_text("[inputs\n")
     with pytest.raises(InputError, match="session.toml"):
         Session(tmp_path / "bad")
+
+
+def test_export_writes_the_output_with_its_edits_and_never_a_session_file(tmp_path):
+    from workbench.io import read_c3d, write_c3d
+    from workbench.model import Capture
+
+    root = tmp_path / "s"
+    n = 50
+    pos = np.stack([np.column_stack([np.arange(n) + 5.0, np.zeros(n), 10 + np.zeros(n)]),
+                    np.column_stack([np.arange(n), 30 + np.zeros(n), np.zeros(n)])], axis=1).astype(float)
+    write_c3d(root / "cap.c3d", Capture(pos, ["A", "B"], 100.0))
+    create_session(root, {"system_capture": "cap.c3d"})
+    (root / "out").mkdir()
+    write_c3d(root / "out" / "labelled.c3d", Capture(pos, ["A", "B"], 100.0))
+    s = Session(root, Registry(use_entry_points=False))
+    s.edits.push("labelled", {"op": "swap_markers", "a": "A", "b": "B", "start": 10, "end": 19})
+    before = {p: p.read_bytes() for p in root.rglob("*") if p.is_file()}
+    out = s.export("labelled", tmp_path / "edited.c3d")
+    got = read_c3d(out)
+    assert np.allclose(got.positions[10:20, 0], pos[10:20, 1], atol=0.01)
+    assert np.allclose(got.positions[:10, 0], pos[:10, 0], atol=0.01)
+    for dest in (root / "out" / "labelled.c3d", root / "cap.c3d", root / "session.toml"):
+        with pytest.raises(InputError, match="file of the session"):
+            s.export("labelled", dest)
+    with pytest.raises(InputError, match="input of the session"):
+        s.export("system_capture", tmp_path / "x.c3d")
+    with pytest.raises(InputError, match="has no onsets"):
+        s.export("onsets", tmp_path / "o.csv")
+    assert {p: p.read_bytes() for p in root.rglob("*") if p.is_file()} == before

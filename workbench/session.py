@@ -28,7 +28,7 @@ import tomli_w
 from .artifacts import KINDS, kind as get_kind
 from .edits import EditLog, apply_edits
 from .errors import InputError, StageUnavailable
-from .io.atomic import atomic_write_text
+from .io.atomic import atomic_write, atomic_write_text
 from .stages import Problem, Progress, Registry, StageResult, make_params, params_dict, registry
 
 
@@ -156,6 +156,25 @@ class Session:
         if with_edits and self.input_path(kind) is None:
             obj = apply_edits(kind, obj, self.edits.for_kind(kind))
         return obj
+
+    def export(self, kind: str, dest: str | Path) -> Path:
+        """Write a stage output with its manual edits applied to `dest` (a file outside
+        the session's inputs and fixed outputs: the edits stay edits over the stage's
+        own file, and a tool that reads `dest` gets what the user sees)."""
+        dest = Path(dest)
+        k = get_kind(kind)
+        if k.write is None:
+            raise InputError(dest, f"{kind} cannot be written")
+        if self.input_path(kind) is not None:
+            raise InputError(dest, f"{kind} is an input of the session, not an output to export")
+        taken = {p.resolve() for p in (self.input_path(n) for n in KINDS) if p is not None}
+        taken |= {p.resolve() for p in (self.output_path(n) for n in KINDS) if p is not None}
+        taken.add((self.root / "session.toml").resolve())
+        if dest.resolve() in taken:
+            raise InputError(dest, "is a file of the session: export to another file")
+        obj = self.load(kind)
+        atomic_write(dest, lambda tmp: k.write(tmp, obj))
+        return dest
 
     def save_edits(self) -> None:
         self.out_dir.mkdir(exist_ok=True)

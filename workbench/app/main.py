@@ -181,6 +181,9 @@ class MainWindow(QMainWindow):
         a = QAction("&Export playback video (MP4)…", self)
         a.triggered.connect(self._export_video_dialog)
         m.addAction(a)
+        self.export_menu = m.addMenu("Export &edited output")
+        self.export_menu.setToolTipsVisible(True)
+        self.export_menu.aboutToShow.connect(self._fill_export_menu)
         a = QAction("&Snapshot to folder…", self)
         a.triggered.connect(self._snapshot_dialog)
         m.addAction(a)
@@ -339,6 +342,42 @@ class MainWindow(QMainWindow):
 
             write_pngs(self, Path(d))
             self.show_message(f"snapshot written to {d}")
+
+    EXPORTS = {"labelled": ("Labelled capture (C3D)", "C3D (*.c3d)"),
+               "onsets": ("Onsets (CSV)", "CSV (*.csv)"),
+               "fingering": ("Fingering (PIG)", "PIG (*.txt)")}
+
+    def _fill_export_menu(self) -> None:
+        """One entry per stage output that takes manual edits, enabled when it exists."""
+        self.export_menu.clear()
+        for kind, (title, _filt) in self.EXPORTS.items():
+            a = self.export_menu.addAction(f"{title}…")
+            n = len(self.session.edits.for_kind(kind)) if self.session else 0
+            a.setEnabled(self.session is not None and self.session.has(kind))
+            a.setToolTip(f"Write out/{kind} with its {n} manual edit(s) applied to a file of your choice")
+            a.triggered.connect(lambda _c=False, k=kind: self._export_dialog(k))
+
+    def _export_dialog(self, kind: str) -> None:
+        title, filt = self.EXPORTS[kind]
+        out = self.session.output_path(kind) if self.session else None
+        start = str(out.with_name(f"{out.stem}_edited{out.suffix}")) if out else ""
+        path, _ = QFileDialog.getSaveFileName(self, f"Export {title.lower()}", start, filt)
+        if path:
+            self.export_output(kind, path)
+
+    def export_output(self, kind: str, path: str | Path) -> bool:
+        """Write a stage output with its manual edits to `path` (the status bar says
+        what was written, or the one-line error)."""
+        if self.session is None:
+            return False
+        try:
+            dest = self.session.export(kind, path)
+        except (InputError, OSError, ValueError) as exc:
+            self.show_error(error_line(exc))
+            return False
+        n = len(self.session.edits.for_kind(kind))
+        self.show_message(f"exported {kind} with {n} edit(s) to {dest}")
+        return True
 
     def _export_video_dialog(self) -> None:
         path, _ = QFileDialog.getSaveFileName(self, "Export playback video", "playback.mp4",
