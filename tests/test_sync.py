@@ -208,3 +208,244 @@ def test_robust_anchors_drop_a_mismatched_keystroke():
     assert a[5] not in aa
     rate = np.diff(cc) / np.diff(aa)
     assert rate.min() > 0.5 and rate.max() < 2.5
+
+
+# --- robustness to a labeller's mistakes (pass 3) -------------------------------------
+
+HAND_RATE = 120.0
+FINGER_NAILS = [f"{h}_{f}_NAIL" for h in "RL" for f in ("THUMB", "INDEX", "MIDDLE", "RING", "LITTLE")]
+
+
+def key_depression(t, t0, depth=10.0, descent_s=0.025, hold_s=0.12, release_s=0.03):
+    """A key's descent as real keys go: fast at first, slowing to the key bed."""
+    tau = np.clip((t - t0) / descent_s, 0, 1)
+    d = depth * (1 - (1 - tau) ** 2)
+    up = np.clip((t - (t0 + hold_s)) / release_s, 0, 1)
+    return np.where(t < t0, 0.0, d * (1 - up))
+
+
+def make_hand_take(events, times, rate=HAND_RATE, seed=0, noise=0.2, offset=(0.0, 0.0, 0.0),
+                   contact_mm=3.0, depths=None):
+    """Key markers that sink, and nails that come down onto the keys and ride them down:
+    each press of event i, rank r uses nail (2 i + r) mod 10. Returns the capture and
+    the list of `faults.Press` (the truth)."""
+    from pianocg_plugins.sync.faults import Press
+
+    rng = np.random.default_rng(seed)
+    kb = standard_keyboard()
+    pitches = sorted({p for e in events for p in e})
+    F = int((max(times) + 1.0) * rate)
+    t = np.arange(F) / rate
+    names = [f"KEY_{p}" for p in pitches] + FINGER_NAILS
+    pos = np.zeros((F, len(names), 3))
+    for j, p in enumerate(pitches):
+        k = kb[p]
+        pos[:, j] = [k.centre_x, k.y0 + (8.0 if k.black else 10.0), k.top_z]
+    presses = []
+    nail_plan: dict[int, list] = {n: [] for n in range(10)}
+    for i, (ev, tt) in enumerate(zip(events, times)):
+        for r, p in enumerate(ev):
+            t0 = tt + 0.004 * r
+            depth = 10.0 if depths is None else depths[i]
+            presses.append(Press(p, float(t0), 1 + r))
+            pos[:, pitches.index(p), 2] -= key_depression(t, t0, depth)
+            nail_plan[(2 * i + r) % 10].append((p, t0, depth))
+    for n, plan in nail_plan.items():
+        j = len(pitches) + n
+        if not plan:
+            pos[:, j] = [100.0 + 40 * n, 200.0, 120.0]
+            continue
+        z = np.full(F, np.nan)
+        x = np.full(F, np.nan)
+        y = np.full(F, np.nan)
+        for p, t0, depth in plan:
+            k = kb[p]
+            w = (t >= t0 - 0.1) & (t < t0 + 0.12 + 0.1)
+            contact = k.top_z + contact_mm
+            zz = np.where(t < t0, contact + 25.0 * (t0 - t) / 0.1,
+                          contact - key_depression(t, t0, depth))
+            zz = np.where(t > t0 + 0.12, np.maximum(zz, contact + 25.0 * (t - t0 - 0.12) / 0.1), zz)
+            z[w], x[w], y[w] = zz[w], k.centre_x, (k.y0 + 25.0 if k.black else 35.0)
+        # idle: hover 25 mm above contact over the last key
+        for arr in (x, y, z):
+            ok = np.isfinite(arr)
+            arr[~ok] = np.interp(np.flatnonzero(~ok), np.flatnonzero(ok), arr[ok])
+        pos[:, j] = np.stack([x, y, z], 1)
+    pos += np.asarray(offset)
+    pos += rng.normal(0, noise, pos.shape)
+    return Capture(pos, names, rate), presses
+
+
+def event_times(capture, events, **kw):
+    from pianocg_plugins.sync.keystrokes import find_keystrokes
+
+    det = find_keystrokes(capture, **kw)
+    matches, extras = align(score_of(events), det.strokes)
+    return np.array([m.time_s for m in matches]), extras, det
+
+
+@pytest.fixture
+def hand_take():
+    rng = np.random.default_rng(11)
+    events = [(60,), (64,), (67,), (60, 64, 67), (62,), (62,), (61, 66), (71,), (72,), (60, 72),
+              (65,), (69,), (70,), (64,), (64,), (62, 67), (59,), (60,)]
+    times = 0.6 + np.cumsum(rng.uniform(0.2, 0.4, len(events)))
+    return events, times
+
+
+def test_hand_take_detects_every_event_within_a_third_of_a_frame(hand_take):
+    events, times = hand_take
+    cap, _ = make_hand_take(events, times)
+    det, extras, d = event_times(cap, events)
+    assert not extras and np.isfinite(det).all()
+    assert np.max(np.abs(det - times)) * HAND_RATE < 0.35
+    c = d.counts()
+    assert c["keystrokes_from_fingertips"] == 0 and c["key_markers_off_key"] == []
+
+
+def test_swapped_fingertip_over_an_onset_is_rejected_and_the_key_point_taken_back(hand_take):
+    events, times = hand_take
+    cap, presses = make_hand_take(events, times)
+    i = 4  # event (62,): its nail is (2*4) % 10
+    j, k = cap.index("KEY_62"), cap.index(FINGER_NAILS[8])
+    f0 = int(times[i] * HAND_RATE)
+    pos = cap.positions.copy()
+    pos[f0 - 2:f0 + 5, [j, k]] = pos[f0 - 2:f0 + 5, [k, j]]  # the labels swap
+    bad = Capture(pos, cap.names, HAND_RATE)
+    det, extras, d = event_times(bad, events)
+    assert abs(det[i] - times[i]) * HAND_RATE < 0.5
+    assert d.validation.tracks[62].rejected >= 5 and d.validation.tracks[62].recovered >= 5
+
+
+def test_ghost_jumps_and_short_spikes_make_no_keystroke(hand_take):
+    events, times = hand_take
+    cap, _ = make_hand_take(events, times)
+    pos = cap.positions.copy()
+    j = cap.index("KEY_71")
+    rest_frames = int((times[0] - 0.3) * HAND_RATE)
+    pos[rest_frames:rest_frames + 6, j] += [12.0, -8.0, -6.0]   # a ghost 16 mm away
+    pos[rest_frames + 40:rest_frames + 42, j, 2] -= 8.0          # a 2-frame dip at the key
+    bad = Capture(pos, cap.names, HAND_RATE)
+    det, extras, d = event_times(bad, events)
+    assert not extras
+    assert np.max(np.abs(det - times)) * HAND_RATE < 0.5
+    assert d.validation.tracks[71].rejected >= 6
+
+
+def test_dropout_over_the_onset_is_timed_by_the_fingertip(hand_take):
+    events, times = hand_take
+    cap, _ = make_hand_take(events, times)
+    i = 7  # (71,)
+    pos = cap.positions.copy()
+    f0 = int(times[i] * HAND_RATE)
+    pos[f0 - 2:f0 + 5, cap.index("KEY_71")] = np.nan  # the descent is not seen
+    det, extras, d = event_times(Capture(pos, cap.names, HAND_RATE), events)
+    s = [k for k in d.strokes if k.midi == 71][0]
+    assert s.source == "key+tip"
+    assert abs(det[i] - times[i]) * HAND_RATE < 1.0
+
+
+def test_key_marker_missing_over_a_whole_press_falls_back_to_the_fingertips(hand_take):
+    events, times = hand_take
+    cap, _ = make_hand_take(events, times)
+    i = 11  # (69,)
+    pos = cap.positions.copy()
+    f0 = int(times[i] * HAND_RATE)
+    pos[f0 - 3:f0 + 25, cap.index("KEY_69")] = np.nan
+    det, extras, d = event_times(Capture(pos, cap.names, HAND_RATE), events)
+    s = [k for k in d.strokes if k.midi == 69][0]
+    assert s.source == FINGER_NAILS[(2 * i) % 10]
+    assert abs(det[i] - times[i]) * HAND_RATE < 1.0
+    assert not extras
+    # the same with the fingertip fallback off: the event is missed
+    det0, _, _ = event_times(Capture(pos, cap.names, HAND_RATE), events, use_fingertips=False)
+    assert np.isnan(det0[i])
+
+
+def test_labeller_fill_across_an_onset_is_not_trusted(hand_take):
+    events, times = hand_take
+    cap, _ = make_hand_take(events, times)
+    i = 8  # (72,)
+    j = cap.index("KEY_72")
+    pos = cap.positions.copy()
+    filled = np.zeros(cap.positions.shape[:2], dtype=bool)
+    f0 = int(times[i] * HAND_RATE)
+    a, b = f0 - 3, f0 + 4
+    # a labeller's straight-line fill from 3 frames before the onset to 3 after
+    pos[a:b, j] = np.linspace(pos[a - 1, j], pos[b, j], b - a + 2)[1:-1]
+    filled[a:b, j] = True
+    bad = Capture(pos, cap.names, HAND_RATE, filled=filled)
+    det, _, d = event_times(bad, events)
+    assert abs(det[i] - times[i]) * HAND_RATE < 1.0
+    assert d.validation.tracks[72].filled_ignored == b - a
+    det0, _, _ = event_times(bad, events, validate=False, use_fingertips=False)
+    assert abs(det0[i] - times[i]) > abs(det[i] - times[i])
+
+
+def test_column_off_its_key_is_not_used_and_reported(hand_take):
+    events, times = hand_take
+    cap, _ = make_hand_take(events, times)
+    pos = cap.positions.copy()
+    pos[:, cap.index("KEY_65"), 0] += 23.5  # the label sits on the next key's marker spot
+    bad = Capture(pos, cap.names, HAND_RATE)
+    ons = Onsets(np.arange(len(events)), times + 0.3, [tuple(e) for e in events])
+    res = Sync().run({"labelled": bad, "onsets": ons, "score": score_of(events)}, SyncParams(), Progress())
+    assert res.report["key_markers_off_key"] == [65]
+    assert any(p.marker == "KEY_65" and "not used" in p.message for p in res.problems)
+    # its keystroke still found, from the fingertip over the key
+    assert res.report["events_missed"] == 0
+    i = events.index((65,))
+    row = res.report["keystrokes"][i]
+    assert abs(row["capture_time_s"] - times[i]) * HAND_RATE < 1.0
+
+
+def test_keyboard_calibration_offset_is_estimated(hand_take):
+    events, times = hand_take
+    cap, _ = make_hand_take(events, times, offset=(4.0, -3.0, 2.0))
+    det, extras, d = event_times(cap, events)
+    # x and z from the key centres and tops; y only as far as a marker would leave its key
+    assert np.allclose(d.validation.offset_mm, [4.0, 0.0, 2.0], atol=0.3)
+    assert not extras and np.max(np.abs(det - times)) * HAND_RATE < 0.35
+
+
+def test_soft_presses_repeated_notes_and_grace_notes():
+    # a grace note 40 ms before its main note, repeated notes on one key, soft 4.5 mm presses
+    events = [(60,), (62,), (64,), (64,), (64,), (65,), (67,), (69,)]
+    times = np.array([0.6, 0.96, 1.0, 1.3, 1.55, 1.9, 2.2, 2.5])
+    depths = [10, 4.5, 10, 4.5, 10, 10, 4.5, 10]
+    cap, _ = make_hand_take(events, times, depths=depths)
+    det, extras, _ = event_times(cap, events)
+    assert not extras
+    assert np.max(np.abs(det - times)) * HAND_RATE < 0.5
+
+
+def test_injected_faults_checked_beats_unchecked(hand_take):
+    from pianocg_plugins.sync.faults import inject_key_faults
+
+    events, times = hand_take
+    cap, presses = make_hand_take(events, times)
+    bad, faults = inject_key_faults(cap, presses, share=0.2, seed=3)
+    assert {f["kind"] for f in faults} == {"swap", "ghost", "dropout"}
+    ok = {}
+    for label, kw in (("checked", {}), ("unchecked", {"validate": False, "use_fingertips": False})):
+        det, extras, _ = event_times(bad, events, **kw)
+        correct = np.abs(det - times) * HAND_RATE <= 1.0
+        ok[label] = (correct.sum() / (np.isfinite(det).sum() + len(extras)), correct.mean())
+    assert ok["checked"][0] >= 0.95 and ok["checked"][1] >= 0.95
+    assert ok["checked"][1] > ok["unchecked"][1]
+
+
+def test_keystroke_times_follow_the_captures_first_frame(hand_take):
+    from dataclasses import replace
+
+    events, times = hand_take
+    cap, _ = make_hand_take(events, times)
+    late = replace(cap, first_frame=240)  # the take's clock starts 2 s before frame 0
+    det, _, _ = event_times(late, events)
+    assert np.max(np.abs(det - (times + 2.0))) * HAND_RATE < 0.35
+    ons = Onsets(np.arange(len(events)), times + 0.5, [tuple(e) for e in events])
+    res = Sync().run({"labelled": late, "onsets": ons, "score": score_of(events)}, SyncParams(), Progress())
+    rows = res.report["keystrokes"]
+    assert max(abs(r["synced_time_s"] - r["onset_s"]) for r in rows) * HAND_RATE < 0.1
+    again, _, _ = event_times(res.outputs["synced"], events)
+    assert np.max(np.abs(again - (times + 0.5))) * HAND_RATE <= 1.0

@@ -95,3 +95,13 @@ def align(score: Score, strokes: list[Keystroke], chord_window_s: float = 0.08,
         k = j - m
     extras = [int(i) for i in np.flatnonzero(~used)]
     return matches, extras
+
+
+def split_extras(strokes: list[Keystroke], extras: list[int]) -> tuple[list[int], list[int]]:
+    """Extra keystrokes the key markers saw (wrong or extra keys), and fingertip-only
+    presses no score event wants: the fingertip detector is the weaker witness (a finger
+    resting low on a key, a hand marker under a swapped label), so such a press counts
+    as unconfirmed rather than as an extra key."""
+    keyed = [k for k in extras if strokes[k].source.startswith("key")]
+    tips = [k for k in extras if not strokes[k].source.startswith("key")]
+    return keyed, tips

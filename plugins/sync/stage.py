@@ -13,15 +13,16 @@ from workbench.errors import InputError
 from workbench.model import Capture, Onsets, Score
 from workbench.stages import Param, Problem, Progress, Stage, StageResult
 
-from .align import align
-from .keystrokes import detect_keystrokes, key_markers
+from .align import align, split_extras
+from .keystrokes import find_keystrokes, key_markers
 from .warp import monotone_anchors, robust_anchors, warp_capture
 
 
 @dataclass
 class SyncParams:
     threshold_mm: Annotated[float, Param("a key counts as down when it sinks more than this "
-                                         "(half the 10 mm key dip)", unit="mm", min=0.5, max=9.5)] = 5.0
+                                         "(of the 10 mm key dip; soft notes go 4 mm down)",
+                                         unit="mm", min=0.5, max=9.5)] = 3.0
     min_down_s: Annotated[float, Param("and stays down at least this long", unit="s",
                                        min=0.0, max=0.5)] = 0.025
     method: Annotated[str, Param("time-warp: smooth = monotone C1 map (continuous speed); "
@@ -30,9 +31,14 @@ class SyncParams:
                                  choices=("smooth", "paper", "linear"))] = "smooth"
     chord_window_s: Annotated[float, Param("keys of one chord go down within this window",
                                            unit="s", min=0.005, max=0.5)] = 0.08
-    use_fingertips: Annotated[bool, Param("keys without a key marker: detect from the "
-                                          "fingertip nail markers")] = True
-    nail_height_mm: Annotated[float, Param("nail marker height above the key top at contact",
+    validate_keys: Annotated[bool, Param("check key-marker samples against the keyboard "
+                                         "(on the key, within its dip; filled points and "
+                                         "spikes unused) and take the key's point back "
+                                         "from a swapped label")] = True
+    use_fingertips: Annotated[bool, Param("keys or presses the key marker does not show: "
+                                          "detect from the fingertip nail markers")] = True
+    nail_height_mm: Annotated[float, Param("nail marker height above the key top at contact "
+                                           "when the take gives none to calibrate it",
                                            unit="mm", min=0.0, max=30.0)] = 8.0
     max_rate_ratio: Annotated[float, Param("drop a keystroke–onset pair that would make the "
                                            "warp run this many times faster or slower than "
@@ -47,7 +53,7 @@ class Sync(Stage):
 
     name = "sync"
     title = "Sync motion to audio"
-    version = "2"
+    version = "3"
     inputs = ("labelled", "onsets", "score")
     optional_inputs = ("audio",)
     outputs = ("synced",)
@@ -74,14 +80,16 @@ class Sync(Stage):
             raise InputError(src, "capture has no key markers (KEY_<midi>) and no fingertip "
                                   "markers to find keystrokes from")
         progress(0.1, "keystrokes")
-        strokes = detect_keystrokes(capture, params.threshold_mm, params.min_down_s,
-                                    no_marker if params.use_fingertips else None,
-                                    params.nail_height_mm)
+        detection = find_keystrokes(capture, params.threshold_mm, params.min_down_s,
+                                    params.use_fingertips, params.nail_height_mm,
+                                    params.validate_keys, no_marker)
+        strokes = detection.strokes
         if not strokes:
             raise InputError(src, "no keystroke found in the capture (no key marker sinks "
                                   f"more than {params.threshold_mm} mm)")
         progress(0.3, "matching keystrokes to events")
         matches, extras = align(score, strokes, params.chord_window_s)
+        extras, unconfirmed = split_extras(strokes, extras)
         c_ev = np.array([m.time_s for m in matches])
         a_ev = np.where(onsets.skipped, np.nan, onsets.times_s)
         c, a = robust_anchors(*monotone_anchors(c_ev, a_ev), params.max_rate_ratio)
@@ -100,9 +108,20 @@ class Sync(Stage):
         synced_t = np.interp(c_ev, ct[okm], tau[okm], left=np.nan, right=np.nan)
         keystroke_rows = []
         problems = []
+        if detection.validation is not None:
+            for t in detection.validation.tracks.values():
+                if not t.usable:
+                    problems.append(Problem("sync", "error", f"key marker KEY_{t.midi} not used: "
+                                            f"{t.reason}; its keystrokes come from the fingertips",
+                                            clock="capture", marker=f"KEY_{t.midi}"))
         for m, st, on, sk in zip(matches, synced_t, onsets.times_s, onsets.skipped):
             row = {"event": m.event, "capture_time_s": _f(m.time_s), "synced_time_s": _f(st),
                    "onset_s": None if sk else _f(on)}
+            if m.keystrokes:
+                first = min((strokes[k] for k in m.keystrokes), key=lambda k: k.time_s)
+                row["source"] = first.source  # key, key+tip, key+curve or a nail's name
+                if first.uncertain_s > 0:
+                    row["uncertain_s"] = first.uncertain_s
             if m.missing:
                 row["missing_pitches"] = list(m.missing)
             keystroke_rows.append(row)
@@ -121,12 +140,12 @@ class Sync(Stage):
         report = {
             "method": params.method,
             "frames_in": capture.n_frames, "frames_out": synced.n_frames, "rate": capture.rate,
-            "keystrokes_detected": len(strokes),
-            "keystrokes_from_fingertips": sum(1 for s in strokes if s.source != "key"),
+            **detection.counts(),
             "events": len(matches),
             "events_matched": int(np.isfinite(c_ev).sum()),
             "events_missed": int(np.isnan(c_ev).sum()),
             "extra_keystrokes": len(extras),
+            "fingertip_presses_unconfirmed": len(unconfirmed),
             "anchors": int(len(c)),
             "max_sync_error_s": _f(np.nanmax(err)) if np.isfinite(err).any() else None,
             "warp_rate_min": speed["rate_min"], "warp_rate_max": speed["rate_max"],

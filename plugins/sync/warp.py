@@ -99,7 +99,8 @@ def capture_times(audio_t: np.ndarray, c: np.ndarray, a: np.ndarray, method: str
 
 
 def _sample(positions: np.ndarray, frame_pos: np.ndarray) -> np.ndarray:
-    """Positions at fractional frame indices by linear interpolation (NaN outside/at gaps)."""
+    """Positions at fractional frame indices by linear interpolation (NaN outside the take
+    and inside gaps; next to a gap, the nearer sample)."""
     F = positions.shape[0]
     out = np.full((len(frame_pos),) + positions.shape[1:], np.nan)
     ok = (frame_pos >= 0) & (frame_pos <= F - 1)
@@ -108,10 +109,13 @@ def _sample(positions: np.ndarray, frame_pos: np.ndarray) -> np.ndarray:
     i1 = np.minimum(i0 + 1, F - 1)
     w = (fp - i0)[:, None, None]
     out[ok] = positions[i0] * (1 - w) + positions[i1] * w
-    # exact frames keep their value even when the neighbour is a gap
-    exact = ok.copy()
-    exact[ok] = w[:, 0, 0] == 0
-    out[exact] = positions[frame_pos[exact].astype(int)]
+    # at a gap's edge the nearer sample stands in (a gap does not grow by resampling);
+    # exact frames keep their value
+    near = np.where(w[:, 0, 0] < 0.5, i0, i1)
+    edge = np.isnan(out[ok]) & ~np.isnan(positions[near])
+    sub = out[ok]
+    sub[edge] = positions[near][edge]
+    out[ok] = sub
     return out
 
 
@@ -151,7 +155,8 @@ def warp_capture(capture: Capture, c: np.ndarray, a: np.ndarray, method: str = "
     """The capture resampled onto the audio clock, and the source frame of each output frame."""
     rate = capture.rate
     if duration_s is None:
-        duration_s = float(capture_times(np.array([capture.duration_s]), a, c, "linear")[0]) \
+        end_s = (capture.first_frame + capture.n_frames) / rate  # the take's last instant
+        duration_s = float(capture_times(np.array([end_s]), a, c, "linear")[0]) \
             if len(c) else capture.duration_s
     n_out = max(1, int(np.ceil(duration_s * rate)))
     if method == "paper":
@@ -161,7 +166,8 @@ def warp_capture(capture: Capture, c: np.ndarray, a: np.ndarray, method: str = "
     src = src - capture.first_frame
     pos = _sample(capture.positions, src)
     filled_src = capture.filled.astype(float)[:, :, None]
-    filled = _sample(np.repeat(filled_src, 3, axis=2), src)[:, :, 0] > 0
+    # an output point is filled when its nearer source sample was (weight ≥ ½)
+    filled = _sample(np.repeat(filled_src, 3, axis=2), src)[:, :, 0] >= 0.5
     out = Capture(pos, list(capture.names), rate, filled=filled & np.isfinite(pos).all(axis=2),
                   source=capture.source, meta=dict(capture.meta))
     return out, src
