@@ -3,6 +3,13 @@ Leaf Rag (music21 corpus) and a fast scale-and-arpeggio exercise, and prints the
 of the issue's "done when", with joint-space linear interpolation of the same keyframes as
 the baseline (run in the same process on the same keyframes).
 
+Both corpus pieces are also played *performed*: humanized by `workbench.synth.performance`
+(chords spread over up to 30 ms, tempo and timing jitter) at the sample sessions' capture
+tempo, as the sample sessions' capture takes are made. Besides the issue's figures, the
+motion figures: the largest speed of the virtual markers (fingertips, hand, arm), the
+largest marker acceleration, and the jump frames (≥ 5 markers leaving constant velocity by
+> 15 mm in one frame), ours against linear interpolation.
+
 Fingering: the registered `fingering` stage when it is installed, else the plugin's plain
 fallback fingering (the exercise has its textbook fingering).
 
@@ -37,17 +44,25 @@ def pieces(quick: bool):
     from pianocg_plugins.bone_solver.exercises import scale_arpeggio_exercise
     from workbench.io import read_score
 
+    from workbench.synth.performance import humanize
+    from workbench.synth.session import take_score
+
     out = []
-    for name, q in (("Mozart K.545 i (exposition)", "mozart/k545/movement1_exposition"),
-                    ("Joplin, Maple Leaf Rag", "joplin/maple_leaf_rag")):
+    performed = []
+    # (name, corpus work, the sample session's capture tempo (bpm) and seed)
+    for name, q, bpm, seed in (("Mozart K.545 i (exposition)", "mozart/k545/movement1_exposition",
+                                92.0 * 0.88, 545),
+                               ("Joplin, Maple Leaf Rag", "joplin/maple_leaf_rag", 100.0 * 0.9, 1899)):
         s = read_score(corpus.getWork(q))
         if quick:
             s = s.truncated(120)
         f, how = fingering_for(s)
         out.append((name, s, f, how))
+        timed = take_score(s, humanize(s, seed=seed, tempo_bpm=bpm))
+        performed.append((f"{name}, performed at {bpm:.0f} bpm", timed, f, how))
     s, f = scale_arpeggio_exercise()
     out.append(("scale-and-arpeggio exercise (8 notes/s/hand)", s, f, "textbook fingering"))
-    return out
+    return out + performed
 
 
 def main() -> int:
@@ -84,8 +99,9 @@ def main() -> int:
         print(f"  joint-limit violations {rep['joint_limit_violations']}  (samples held at a "
               f"limit before sampling: {rep['joint_limit_held_at_limit_samples']})")
         pen, lpen = rep["penetration"], lin["penetration"]
-        print(f"  key penetration >1 mm  ours {pen['events']} events (max {pen['max_mm']:.1f} mm)"
-              f"   linear {lpen['events']} events (max {lpen['max_mm']:.1f} mm)")
+        bp = ", ".join(f"{k} {v}" for k, v in pen["by_point"].items())
+        print(f"  key penetration >1 mm  ours {pen['events']} events (max {pen['max_mm']:.1f} mm; "
+              f"{bp})   linear {lpen['events']} events (max {lpen['max_mm']:.1f} mm)")
         print(f"  strikes within 15% of target speed  ours {rep['speed_within_15pct'] * 100:.1f} %"
               f"   linear {lin['speed_within_15pct'] * 100:.1f} %")
         print(f"  summed load           ours {L['load']:.1f} (gravity {L['gravity']:.1f}, posture "
@@ -93,6 +109,18 @@ def main() -> int:
               f"{LL['gravity']:.1f}, posture {LL['posture']:.1f}, effort {LL['effort']:.1f})")
         print(f"  summed squared jerk   ours {L['jerk']:.3e}   linear {LL['jerk']:.3e} rad²/s⁵ "
               f"(ratio {L['jerk'] / LL['jerk']:.3f})")
+        mo, lmo = rep["motion"], lin["motion"]
+        print("  marker speed max      ours " + ", ".join(
+            f"{g} {mo[g + '_speed_max_m_s']:.2f}" for g in ("fingertip", "finger", "hand", "arm"))
+            + " m/s   linear " + ", ".join(
+            f"{g} {lmo[g + '_speed_max_m_s']:.2f}" for g in ("fingertip", "finger", "hand", "arm"))
+            + " m/s")
+        print(f"  marker accel max      ours {mo['accel_max_m_s2']:.0f} m/s² (p99.9 "
+              f"{mo['accel_p999_m_s2']:.0f})   linear {lmo['accel_max_m_s2']:.0f} m/s² (p99.9 "
+              f"{lmo['accel_p999_m_s2']:.0f})")
+        print(f"  jump frames           ours {mo['jump_frames']}   linear {lmo['jump_frames']}  "
+              f"(>= 5 markers off constant velocity by > 15 mm; largest {mo['max_dev_mm']:.1f} mm, "
+              f"linear {lmo['max_dev_mm']:.1f} mm)")
         checks = {
             "error <= 2 mm": errs.max() <= 2.0,
             "targets on key": rep["targets_on_key"] == len(rows),
@@ -103,6 +131,9 @@ def main() -> int:
             "load < linear": L["load"] < LL["load"],
             "jerk < linear": L["jerk"] < LL["jerk"],
             "all reachable": len(ok_rows) == len(rows),
+            "fingertips <= 3 m/s": mo["fingertip_speed_max_m_s"] <= 3.0,
+            "hand <= 2 m/s": mo["hand_speed_max_m_s"] <= 2.0,
+            "no jump frames": mo["jump_frames"] == 0,
         }
         bad = [k for k, v in checks.items() if not v]
         all_ok &= not bad

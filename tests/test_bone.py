@@ -82,9 +82,9 @@ def test_exercise_is_played(exercise):
     assert len(rep["keystrokes"]) == len(anim.strikes) == 90
     assert len(rows) >= 0.95 * len(rep["keystrokes"])
     errs = np.array([r["error_mm"] for r in rows])
-    # all within 2 mm but the closing left-hand octave chord (5-2-1, at the edge of the
-    # hand's reach: its keyframe is already 1.8 mm off), and that within 4 mm
-    assert np.sum(errs > 2.0) <= 2 and errs.max() <= 4.0 and np.median(errs) < 0.3
+    # every keystroke within 2 mm of its target (the closing left-hand chord 5-2-1, at the
+    # edge of the hand's reach, included)
+    assert errs.max() <= 2.0 and np.median(errs) < 0.3
     assert rep["targets_on_key"] == len(rep["keystrokes"])
     assert rep["joint_limit_violations"] == 0
     assert rep["speed_within_15pct"] >= 0.95
@@ -127,12 +127,81 @@ def test_loudness_changes_speeds_not_contacts():
     assert np.abs(soft.hands[0].traj.q(t) - loud.hands[0].traj.q(t)).max() > 1e-3
 
 
-def test_exercise_keeps_fingertips_out_of_other_keys(exercise):
+def test_exercise_keeps_fingers_out_of_other_keys(exercise):
+    """Fingertips, distal segments and DIP/PIP joints stay out of the keys they do not
+    play (a few shallow events remain: the bound says how few), far fewer than under
+    linear interpolation of the same keyframes."""
     anim, rep = exercise
     pen = rep["penetration"]
-    assert pen["events"] <= 5 and pen["max_mm"] < 5.0
+    assert set(pen["by_point"]) == {"tip", "distal", "dip", "pip"}
+    assert sum(pen["by_point"].values()) == pen["events"]
+    assert pen["events"] <= 8 and pen["by_point"]["tip"] <= 4 and pen["max_mm"] < 6.0
     from pianocg_plugins.bone_solver.evaluate import linear_baseline, penetration
-    assert penetration(anim, linear_baseline(anim))["events"] > 20 * max(pen["events"], 1)
+    lin = penetration(anim, linear_baseline(anim))
+    assert lin["events"] > 20 * max(pen["events"], 1)
+    assert lin["by_point"]["dip"] > 0      # the segments are checked, not only the tips
+
+
+def test_exercise_motion_is_plausible(exercise):
+    """No single-frame jumps of the virtual markers; the hand and the fingertips move at
+    speeds a pianist's do (the closing left-hand leap of an octave in an eighth of a
+    second is the fastest moment)."""
+    _, rep = exercise
+    mo = rep["motion"]
+    assert mo["jump_frames"] == 0 and mo["max_dev_mm"] < 15.0
+    assert mo["fingertip_speed_p999_m_s"] < 3.5 and mo["fingertip_speed_max_m_s"] < 4.5
+    assert mo["hand_speed_max_m_s"] < 2.5 and mo["arm_speed_max_m_s"] < 2.0
+    assert mo["accel_max_m_s2"] < 250.0
+
+
+def _spread_chords(spread_s: float):
+    """A left-hand stride pattern (octave 5-1 on A2/A3, then the chord A3-C4-E4 5-3-1)
+    played three times at 90 bpm eighths, every chord rolled up over `spread_s`."""
+    from workbench.model import FingeredNote
+    from workbench.io.pig import midi_to_spelled
+
+    pattern = [((45, 57), (5, 1)), ((57, 60, 64), (5, 3, 1))] * 3
+    notes, fn = [], []
+    for i, (pitches, fingers) in enumerate(pattern):
+        for j, p in enumerate(pitches):
+            t = 0.2 + i / 3.0 + j * spread_s / (len(pitches) - 1)
+            notes.append(Note(pitch=p, hand=1, staff=2, position=0.5 * i, duration=0.45,
+                              velocity=70, time_s=t, duration_s=0.28, id=len(notes)))
+    score = Score(group_events(notes), tempo_bpm=90.0)
+    for e in score.events:
+        for n in sorted(e.notes, key=lambda n: (n.pitch, n.hand)):
+            f = dict(zip(*pattern[e.index]))[n.pitch]
+            fn.append(FingeredNote(len(fn), n.time_s, n.time_s + 0.28, n.pitch,
+                                   midi_to_spelled(n.pitch), 70, 64, 1, -f, str(-f), e.index))
+    return score, Fingering(fn, source="spread")
+
+
+def test_spread_chord_is_one_keyframe_and_the_hand_does_not_jump():
+    """A performed chord (its notes a few ms apart) is one keyframe: solved note by note,
+    each pose knew nothing of the next note 12 ms later and the hand jumped between them."""
+    from pianocg_plugins.bone_solver import keyframes
+    from pianocg_plugins.bone_solver.evaluate import marker_motion
+
+    score, fing = _spread_chords(0.024)
+    anim = animate(score, fing)
+    frames = anim.hands[1].frames
+    assert len(frames) == 6 and [len(k.strikes) for k in frames] == [2, 3] * 3
+    assert not anim.unreachable
+    mo = marker_motion(anim)
+    assert mo["jump_frames"] == 0 and mo["hand_speed_max_m_s"] < 2.0
+    assert mo["fingertip_speed_max_m_s"] < 3.0
+    rows = summary(anim)["keystrokes"]
+    assert max(r["error_mm"] for r in rows) <= 2.0
+    # note by note (the chord tolerance of an unperformed score) the same music jumps
+    old = keyframes.CHORD_SPREAD_S
+    try:
+        keyframes.CHORD_SPREAD_S = 0.0
+        bad = animate(score, fing)
+    finally:
+        keyframes.CHORD_SPREAD_S = old
+    assert len(bad.hands[1].frames) > 6
+    mb = marker_motion(bad)
+    assert mb["jump_frames"] > 0 and mb["fingertip_speed_max_m_s"] > 2.0 * mo["fingertip_speed_max_m_s"]
 
 
 def test_held_fingertip_stays_on_its_key(exercise):
@@ -153,7 +222,7 @@ def test_held_fingertip_stays_on_its_key(exercise):
                 devs.append(max(np.hypot(tips[:, 0] - e.x, tips[:, 1] - e.y).max(),
                                 np.abs(tips[:, 2] - (e.top - e.depth)).max()))
     assert len(devs) > 40
-    assert np.median(devs) < 1.0 and np.percentile(devs, 90) < 2.5
+    assert np.median(devs) < 0.8 and np.percentile(devs, 90) < 1.5
 
 
 def test_fingertip_plan_is_c2_and_dip_reaches_the_key_bed():

@@ -5,8 +5,12 @@
   whether the target lies on the right key's top surface;
 * joint-limit violations in the sampled motion (and how many samples the trajectory had to
   be held at a limit before sampling);
-* key penetration: on a grid 4× the frame rate, every fingertip against the key surface
-  under it (keys down where they are pressed), except the key that finger is playing;
+* key penetration: on a grid 4× the frame rate, every fingertip, distal segment middle,
+  DIP and PIP joint against the key surface under it (keys down where they are pressed),
+  except the key that finger is playing;
+* marker motion: the largest speed of the virtual markers (fingertips, hand, arm) and the
+  largest acceleration, and the frames where several markers leave constant velocity at
+  once (a jump: what a real hand does not do and what breaks the labeller);
 * summed load (the documented load of `load.py`) and summed squared jerk, at frame rate.
 
 `linear_baseline()` measures joint-space linear interpolation of the same keyframes.
@@ -62,31 +66,56 @@ def _engaged(anim: Animation, hand: int, f: int, t: np.ndarray) -> np.ndarray:
     return traj.engaged(f, t)
 
 
+SEGMENT_POINTS = ("tip", "distal", "dip", "pip")
+
+
+def finger_points(arm, P: np.ndarray) -> dict[str, np.ndarray]:
+    """Points along every finger that must stay out of other keys, from joint positions P
+    (n, J, 3): the tip, the middle of the distal segment, the DIP and the PIP joint (for
+    the thumb: its IP and MCP). Each (n, 5, 3)."""
+    tip = arm.tips
+    dip = arm.parents[tip]
+    pip = arm.parents[dip]
+    return {"tip": P[:, tip], "distal": 0.5 * (P[:, tip] + P[:, dip]), "dip": P[:, dip],
+            "pip": P[:, pip]}
+
+
 def penetration(anim: Animation, qfun=None, oversample: int = 4, tol_mm: float = 1.0) -> dict:
-    """Fingertips inside keys they do not play. `qfun(hand, t)` gives the joint
-    trajectory to test (default: the solved one)."""
+    """Fingers inside keys they do not play: on a grid `oversample` times the frame rate,
+    the fingertip, the middle of the distal segment and the DIP and PIP joints (thumb: IP
+    and MCP) of every finger against the key surface under each (keys down where they are
+    pressed), except the key that finger is playing. An *event* is a run of samples with a
+    point more than `tol_mm` inside a key, counted per finger point. `qfun(hand, t)` gives
+    the joint trajectory to test (default: the solved one)."""
     surf = KeyboardSurface()
     t = np.arange(int(len(anim.times) * oversample)) / (anim.rate * oversample)
     down = _keys_down_at(anim, t)
     events = 0
     worst = 0.0
     bad_samples = 0
+    by_point = {k: 0 for k in SEGMENT_POINTS}
     for hand, hs in anim.hands.items():
         if hs.traj is None:
             continue
         q = qfun(hand, t) if qfun else hs.traj.q(t)
-        tips = hs.kin.tips_of(q)
+        P, _, _ = hs.kin.fk(q)
+        pts = finger_points(hs.arm, P)
+        del P
         for f in range(5):
-            d, key = _depths(np.ascontiguousarray(tips[:, f]), surf.bx0, surf.bx1, surf.by0,
-                             surf.btop, surf.bmidi, surf.wx0, surf.wtop, surf.wmidi, down)
             own = _engaged(anim, hand, f, t)
-            d = np.where(key == own, -1e9, d)
-            inside = d > tol_mm
-            if inside.any():
-                bad_samples += int(inside.sum())
-                events += int(np.sum(np.diff(np.concatenate([[0], inside.astype(int)])) == 1))
-                worst = max(worst, float(d[inside].max()))
-    return {"events": events, "samples": bad_samples, "max_mm": worst}
+            for name in SEGMENT_POINTS:
+                d, key = _depths(np.ascontiguousarray(pts[name][:, f]), surf.bx0, surf.bx1,
+                                 surf.by0, surf.btop, surf.bmidi, surf.wx0, surf.wtop,
+                                 surf.wmidi, down)
+                d = np.where(key == own, -1e9, d)
+                inside = d > tol_mm
+                if inside.any():
+                    bad_samples += int(inside.sum())
+                    n_ev = int(np.sum(np.diff(np.concatenate([[0], inside.astype(int)])) == 1))
+                    events += n_ev
+                    by_point[name] += n_ev
+                    worst = max(worst, float(d[inside].max()))
+    return {"events": events, "samples": bad_samples, "max_mm": worst, "by_point": by_point}
 
 
 def _keys_down_at(anim: Animation, t: np.ndarray) -> np.ndarray:
@@ -182,6 +211,48 @@ def linear_baseline(anim: Animation):
     return qfun
 
 
+MARKER_GROUPS = {"fingertip": ("_NAIL",), "finger": ("_DIP", "_PIP", "_IP", "_MCP"),
+                 "hand": ("_WRIST_RAD", "_WRIST_ULN", "_HAND_D"),
+                 "arm": ("_FOREARM", "_ELBOW")}
+JUMP_MM = 15.0      # a marker leaving constant velocity by more than this in one frame ...
+JUMP_MARKERS = 5    # ... and at least this many at once: a jump frame
+
+
+def marker_motion(anim: Animation, qfun=None) -> dict:
+    """How fast the virtual markers move, at the frame rate: per group (fingertip nails,
+    other finger markers, hand = wrist styloids and dorsum, arm = forearm and elbow) the
+    largest speed (m/s) and its 99.9th percentile; the largest acceleration of any marker
+    (m/s², second difference); and the jump frames, where at least JUMP_MARKERS markers
+    leave constant velocity by more than JUMP_MM (|x[i+1] − 2x[i] + x[i−1]|)."""
+    from .markers import arm_markers
+
+    dt = 1.0 / anim.rate
+    speeds: dict[str, list[np.ndarray]] = {g: [] for g in MARKER_GROUPS}
+    dev_all = []
+    for h, hs in anim.hands.items():
+        q = qfun(h, anim.times) if qfun else anim.q[h]
+        P, Rw, _ = hs.kin.fk(q)
+        names, pos = arm_markers(hs.arm, P, Rw)
+        del P, Rw
+        v = np.linalg.norm(np.diff(pos, axis=0), axis=2) / dt / 1000.0
+        for g, ends in MARKER_GROUPS.items():
+            idx = [i for i, n in enumerate(names) if any(e in n for e in ends)]
+            if idx:
+                speeds[g].append(v[:, idx].ravel())
+        dev_all.append(np.linalg.norm(pos[2:] - 2 * pos[1:-1] + pos[:-2], axis=2))
+    dev = np.concatenate(dev_all, axis=1) if dev_all else np.zeros((0, 0))
+    out = {}
+    for g, arrs in speeds.items():
+        a = np.concatenate(arrs) if arrs else np.zeros(1)
+        out[f"{g}_speed_max_m_s"] = float(a.max())
+        out[f"{g}_speed_p999_m_s"] = float(np.percentile(a, 99.9))
+    out["accel_max_m_s2"] = float(dev.max() / dt ** 2 / 1000.0) if dev.size else 0.0
+    out["accel_p999_m_s2"] = float(np.percentile(dev, 99.9) / dt ** 2 / 1000.0) if dev.size else 0.0
+    out["jump_frames"] = int(np.sum((dev > JUMP_MM).sum(axis=1) >= JUMP_MARKERS)) if dev.size else 0
+    out["max_dev_mm"] = float(dev.max()) if dev.size else 0.0
+    return out
+
+
 def speed_share(rows: list[dict], tol: float = 0.15) -> float:
     ok = [abs(r["speed_m_s"] - r["target_speed_m_s"]) <= tol * r["target_speed_m_s"]
           for r in rows if r.get("speed_m_s") is not None and not r.get("unreachable")]
@@ -201,11 +272,13 @@ def summary(anim: Animation, with_baseline: bool = False) -> dict:
         "penetration": penetration(anim),
         **{f"joint_limit_{k}": v for k, v in limit_violations(anim).items()},
         "load": load_and_jerk(anim),
+        "motion": marker_motion(anim),
     }
     out["joint_limit_violations"] = out.pop("joint_limit_violations")
     if with_baseline:
         qf = linear_baseline(anim)
         lrows = keystrokes(anim, qf)
         out["linear"] = {"penetration": penetration(anim, qf), "load": load_and_jerk(anim, qf),
-                         "speed_within_15pct": speed_share(lrows)}
+                         "speed_within_15pct": speed_share(lrows),
+                         "motion": marker_motion(anim, qf)}
     return out

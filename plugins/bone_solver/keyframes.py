@@ -3,15 +3,18 @@
 `strikes_from(score, fingering, ...)` pairs every score note with its finger (the
 fingering must list the same notes) and gives it a time, a release, a velocity, a target
 point on its key and a target fingertip speed. `group_keyframes` gathers a hand's strikes
-that happen together (a chord, within 2 ms) into one keyframe and notes which earlier keys
-that hand still holds. `solve_keyframes` then finds each keyframe's pose with scipy's
+that happen together (within 2 ms, or one chord of the score spread over up to
+CHORD_SPREAD_S by a performer) into one keyframe and notes which earlier keys that hand
+still holds. `solve_keyframes` then finds each keyframe's pose with scipy's
 L-BFGS-B (bounds = joint ranges, the finger flexions kept `finger_margin_deg` inside theirs
 so the fingers can still press and lift from every keyframe), minimising change from the
 previous keyframe plus the load, with the striking and holding fingertips on their keys a
 little way into the key travel (`contact`), and the other fingertips above the keys (and
 not hanging below them in front of the keyboard). Each keyframe is warm-started from the
-previous one. A chord that cannot be played is reported with its span against the hand's
-widest stretch between those fingers (`max_span`).
+previous one. When a keystroke lands more than `hold_retry_mm` off, the keys still held
+are let go first (the new keystroke comes first; holds the new pose can keep stay), then
+random restarts of the hand are tried; a chord that still cannot be played is reported
+with its span against the hand's widest stretch between those fingers (`max_span`).
 
 Loudness enters only through the target speed (`speed_from_velocity`), never here: a
 new dynamic moves the approach, not the contact points.
@@ -32,6 +35,11 @@ from .anatomy import FINGERS, ArmModel
 from .kinematics import Kinematics, ik_gauss_newton, ik_objective
 
 CHORD_TOL_S = 0.002
+# A chord as written (one score event) is one keyframe even when its notes are spread in
+# time (a performed chord: melody first or rolled, up to ~30 ms), as long as its fingers
+# differ and the spread stays under this: solved note by note, each note's pose knows
+# nothing of the next one a few ms later, and the hand would jump between them.
+CHORD_SPREAD_S = 0.08
 
 # MIDI velocity -> fingertip speed at key contact, m/s (ours). Key-surface speeds of
 # pianists span ~0.1 m/s (pp) to ~1.5 m/s (ff); MIDI velocity grows roughly with the
@@ -150,7 +158,8 @@ def contact(s: Strike) -> np.ndarray:
 
 def plan_releases(strikes: list[Strike], min_approach_s: float = 0.10) -> None:
     """Release of every strike: at the note's end, but early enough that the same finger
-    can lift and approach its next key (at most half the free time goes to the hold)."""
+    can lift and approach its next key (at most half the free time goes to the hold), and
+    that the key is up before it is struck again."""
     by_finger: dict[tuple[int, int], list[Strike]] = {}
     for s in sorted(strikes, key=lambda s: s.time_s):
         by_finger.setdefault((s.hand, s.finger), []).append(s)
@@ -163,6 +172,18 @@ def plan_releases(strikes: list[Strike], min_approach_s: float = 0.10) -> None:
                 dip = min(dip, 0.35 * gap)
                 rel = min(rel, seq[i + 1].time_s - min(min_approach_s, 0.55 * gap))
             s.release_s = max(rel, s.time_s + dip + 0.002)
+    # a key struck again (by another finger: a substitution, or the other hand) comes up
+    # first: the holding finger lets go as it would for its own next keystroke
+    by_key: dict[int, list[Strike]] = {}
+    for s in sorted(strikes, key=lambda s: s.time_s):
+        by_key.setdefault(s.midi, []).append(s)
+    for seq in by_key.values():
+        for a, b in zip(seq, seq[1:]):
+            gap = b.time_s - a.time_s
+            if gap > CHORD_TOL_S and a.release_s > b.time_s - min(min_approach_s, 0.55 * gap):
+                dip = min(2.0 * KEY_DIP_MM / (a.speed_m_s * 1000.0), 0.35 * gap)
+                a.release_s = max(b.time_s - min(min_approach_s, 0.55 * gap),
+                                  a.time_s + dip + 0.002)
 
 
 def group_keyframes(strikes: list[Strike], hand: int) -> tuple[list[Keyframe], list[Strike]]:
@@ -172,10 +193,17 @@ def group_keyframes(strikes: list[Strike], hand: int) -> tuple[list[Keyframe], l
                 key=lambda s: (s.time_s, s.midi))
     frames: list[Keyframe] = []
     dropped: list[Strike] = []
+    first: list[float] = []
     for s in hs:
-        if frames and s.time_s - frames[-1].time_s <= CHORD_TOL_S:
-            kf = frames[-1]
+        last = frames[-1] if frames else None
+        together = last is not None and (
+            s.time_s - last.time_s <= CHORD_TOL_S
+            or (s.time_s - first[-1] <= CHORD_SPREAD_S and s.finger - 1 not in last.strikes
+                and any(o.event == s.event for o in last.strikes.values())))
+        if together:
+            kf = last
         else:
+            first.append(s.time_s)
             kf = Keyframe(time_s=s.time_s, strikes={})
             frames.append(kf)
         f = s.finger - 1
@@ -211,9 +239,11 @@ class IKSettings:
     w_post: float = 1.0
     w_grav: float = 30.0
     tol_mm: float = 2.0         # beyond this a keystroke is unreachable
+    restarts: int = 6           # random restarts of the hand for a keystroke still out of reach
+    hold_retry_mm: float = 0.5  # a keystroke further than this off: try letting the held keys go
     maxiter: int = 20
     gn_iters: int = 30
-    finger_margin_deg: float = 10.0   # keyframes keep the finger joints this far inside their ranges
+    finger_margin_deg: float = 8.0   # keyframes keep the finger joints this far inside their ranges
 
 
 def working_range(arm: ArmModel, margin_deg: float) -> tuple[np.ndarray, np.ndarray]:
@@ -328,8 +358,35 @@ def solve_keyframes(arm: ArmModel, kin: Kinematics, frames: list[Keyframe],
                 s.unreachable = _classify(arm, kf, f, np.inf)
                 unreachable.append(s)
                 del kf.strikes[f]
-        q, tips, errs, its = _solve_one(arm, kin, kf, st, surf, args, bounds, q_prev,
-                                        w_prev if n > 0 else w_prev * 0.0)
+        wp_n = w_prev if n > 0 else w_prev * 0.0
+        q, tips, errs, its = _solve_one(arm, kin, kf, st, surf, args, bounds, q_prev, wp_n)
+        if kf.holds and errs and max(errs.values()) > st.hold_retry_mm:
+            # a key still held may be what keeps the new keystrokes out of reach (or
+            # barely in reach, the hand contorted): the keystrokes come first, and a hold
+            # the hand cannot keep as well is let go before
+            holds = kf.holds
+            kf.holds = {}
+            q2, tips2, errs2, its2 = _solve_one(arm, kin, kf, st, surf, args, bounds, q_prev,
+                                                wp_n)
+            its += its2
+            if max(errs2.values()) < 0.5 * max(errs.values()):
+                keep = {f: s for f, s in holds.items()
+                        if np.linalg.norm(tips2[f] - contact(s)) <= st.tol_mm}
+                if keep:
+                    kf.holds = keep
+                    q3, tips3, errs3, its3 = _solve_one(arm, kin, kf, st, surf, args, bounds,
+                                                        q_prev, wp_n)
+                    its += its3
+                    if max(errs3.values()) <= max(st.hold_retry_mm, max(errs2.values())):
+                        q2, tips2, errs2 = q3, tips3, errs3
+                    else:
+                        kf.holds = {}
+                for f, s in holds.items():
+                    if f not in kf.holds:
+                        s.release_s = max(s.time_s + 0.02, kf.time_s - 0.04)
+                q, tips, errs = q2, tips2, errs2
+            else:
+                kf.holds = holds
         while len(errs) > 1 and max(errs.values()) > st.tol_mm:
             # the chord cannot be played as fingered: drop its worst keystroke, keep the rest
             f = max(errs, key=errs.get)
@@ -420,6 +477,26 @@ def _solve_one(arm, kin, kf, st, surf, args, bounds, q_prev, wp):
             its += res.nit
             if max(errs2.values()) < max(errs.values()):
                 q, tips, errs = res.x, tips2, errs2
+        if errs and max(errs.values()) > st.tol_mm:
+            # random restarts of the hand (wrist and fingers) around the best pose so far,
+            # the arm kept: another local minimum of a wide or awkward chord
+            rng = np.random.default_rng(int(kf.time_s * 1000) % (2 ** 31))
+            lo, hi = (np.array(b) for b in zip(*bounds))
+            hand = np.setdiff1d(np.arange(arm.n_q), arm.arm_q[:-2])
+            for _ in range(st.restarts):
+                x0 = q.copy()
+                x0[hand] = np.clip(arm.relaxed[hand] + rng.normal(0.0, 0.4, len(hand)),
+                                   lo[hand], hi[hand])
+                res = solve(x0, w_tip)
+                res = solve(res.x, w_tip * 100.0)
+                tips2 = kin.tips_of(res.x)[0]
+                errs2 = {f: float(np.linalg.norm(tips2[f] - contact(kf.strikes[f])))
+                         for f in kf.strikes}
+                its += res.nit
+                if max(errs2.values()) < max(errs.values()):
+                    q, tips, errs = res.x, tips2, errs2
+                if max(errs.values()) <= st.tol_mm:
+                    break
         return q, tips, errs, its
 
 

@@ -39,11 +39,13 @@ class BoneSolver(Stage):
     holds it, out of the key straight up, over the other keys, onto the next key at the
     speed its loudness asks for, through the 10 mm dip), with via-points found by random
     multi-start local search, and the wrist and fingers follow those paths by whole-hand
-    inverse kinematics. Both arms from the shoulder (torso fixed)."""
+    inverse kinematics, whose free flight is then smoothed in time (no single-frame
+    jumps). A chord as written is one keyframe even when performed spread over a few
+    tens of ms. Both arms from the shoulder (torso fixed)."""
 
     name = "bone_solver"
     title = "Bone model: animate the fingered score"
-    version = "2"
+    version = "3"
     inputs = ("score", "fingering")
     outputs = ("animation", "markers")
     Params = BoneSolverParams
@@ -75,6 +77,7 @@ class BoneSolver(Stage):
             "penetration": rep["penetration"],
             "joint_limit_held_at_limit_samples": rep["joint_limit_held_at_limit_samples"],
             "load": rep["load"],
+            "motion": rep["motion"],
             "unreachable": [{"time_s": s.time_s - anim.time_offset_s, "midi": s.midi,
                              "finger": s.finger, "hand": "right" if s.hand == 0 else "left",
                              "why": s.unreachable} for s in anim.unreachable],

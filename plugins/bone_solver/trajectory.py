@@ -31,10 +31,19 @@ the hand (wrist and fingers) through whole-hand inverse kinematics, over a C2 ar
 3. **Hand IK** (`hand_ik`, per sample): the wrist's two DOFs and every finger joint by
    bounded Levenberg-Marquardt (active set at the joint limits), all five fingertips on
    their targets (a tip on its key weighted IK_CONTACT), regularised toward the base
-   (ik_lambda; the wrist IK_WRIST times stiffer, the spreads and thumb CMC IK_STIFF times),
+   (ik_lambda; the wrist IK_WRIST times stiffer, the spreads IK_STIFF, the thumb CMC IK_CMC times),
    tracked sample to sample. Joint ranges are bounds, so the motion never leaves them.
    A hold the hand cannot keep (IK residual > hold_tol_mm, or the hand-carried tip carried
-   more than hold_drift_mm away) is released just before (`_shorten_holds`).
+   more than hold_drift_mm away) is released just before (`_shorten_holds`). The finger
+   flexions meet a soft bound IK_BOUND_MARGIN inside their ranges (no kink at a limit).
+4. **Smoothing** (`smooth_hand`): the hand IK on a dense grid, its deviation from the base
+   smoothed in time (a weighted third-difference smoother: stiff where a fingertip is on,
+   about to strike, or coming out of its key; free flight smoothed), stored as a C2 spline.
+   The per-sample IK now and then changes branch or meets a limit: without this, a kink
+   (a large jerk) in the joints and a jump in the markers.
+
+A finger's own keys are open to it (excluded from the key floor) only while it comes out
+of one and goes into the next (EX_AFTER_S, EX_BEFORE_S): mid-gap it must not press them.
 
 Loudness changes only v, hence only the approaches and dips, never the keyframes.
 """
@@ -72,9 +81,21 @@ ARM_LIFT_T_S = 0.25       # an arm via-point over a shorter interval is capped (
 LIFT_SAT_MM = 40.0       # the clearance lift saturates (C-infinity) near this
 IK_CONTACT = 3.0 # weight of a fingertip on its key against a free one in the hand IK
 IK_WRIST = 200.0         # wrist regularisation, times ik_lambda (moves where fingers cannot reach)
-IK_STIFF = 20.0          # spread / thumb CMC regularisation, times ik_lambda
+IK_STIFF = 20.0          # MCP spread regularisation, times ik_lambda
+SMOOTH_RATE_HZ = 240.0   # the dense grid of smooth_hand ...
+SMOOTH_LAMBDA = 2.0e5    # ... its jerk weight at 240 Hz (scaled by rate⁶): free joints smoothed over ~8 samples
+SMOOTH_CONTACT_W = 1.0e5 # ... and the weight of a fingertip on (or about to strike) its key against a free one
+SMOOTH_PRE_S = 0.012     # the strike's window opens this long before it ...
+SMOOTH_POST_S = 0.020    # ... closes this long after the tip is out of its key ...
+SMOOTH_RAMP_S = 0.040    # ... with C2 ramps this long
+IK_BOUND_MARGIN = np.radians(10.0)   # the hand IK's joints meet a soft bound this far inside their ranges ...
+IK_BOUND_W = 500.0      # ... of this stiffness (mm²/rad²): joints reach a limit smoothly, not with a kink
+IK_CMC = 1.5            # thumb CMC regularisation, times ik_lambda
 CLEAR_WINDOW_S = 0.05    # the clearance lift looks this far ahead and behind
-HOLD_GUARD_S = 0.10      # ... and fades out this close to a hold
+HOLD_GUARD_S = 0.10      # a fingertip on its key weighs IK_CONTACT in the hand IK from this close to a hold
+LIFT_GUARD_S = 0.04      # the clearance lift fades out this close to a hold (strike to release)
+EX_AFTER_S = 0.02         # a finger's own key stays open to it this long after it is out ...
+EX_BEFORE_S = 0.04        # ... and opens this long before its strike
 DIP_RATIO = 2.0          # dip duration = DIP_RATIO * depth / speed (monotone C2 quintic)
 
 
@@ -167,8 +188,13 @@ def key_floor(x, y, kx0, kx1, ky0, ktop, kblack, ex_a, ex_b):
 
 # ---------------------------------------------------------------- fingertip plan
 # A plan is a list of pieces. Float columns of F:
-T0, T1, WZA, WZB, ZS, ZE, WXA, WXB, WS, WE, AX, AY = range(12)
-NF = 12
+T0, T1, WZA, WZB, ZS, ZE, WXA, WXB, WS, WE, AX, AY, XA1, XB0 = range(14)
+NF = 14
+# XA1: the key EXA (the key being left) is excluded from the floor until this time; XB0:
+# the key EXB (the key being approached) from this time on. A finger's own keys are thus
+# open to it only while it comes out of one (until EX_AFTER_S after it is back above it)
+# and goes into the next (from EX_BEFORE_S before the strike): mid-gap they are keys
+# like the others, which it must not press.
 # int columns of I: height mode, the two excluded keys, whether floors apply
 MODE, EXA, EXB, CLEAR = range(4)
 # C: the absolute height quintic (0:6) and the relative lift quintic (6:12), local time
@@ -202,8 +228,10 @@ class _PlanBuilder:
         self.I.append(np.asarray(I, np.int64))
 
     def piece(self, t0, t1, za=(0.0,), hc=(0.0,), mode=1, wz=(0.0, 0.0), zwin=None,
-              wx=(1.0, 1.0), xwin=None, anchor=(0.0, 0.0), ex=(-1, -1), clear=1):
+              wx=(1.0, 1.0), xwin=None, anchor=(0.0, 0.0), ex=(-1, -1), clear=1,
+              exwin=(np.inf, -np.inf)):
         F = np.zeros(NF)
+        F[XA1], F[XB0] = exwin
         F[T0], F[T1] = t0, t1
         F[WZA], F[WZB] = wz
         F[ZS], F[ZE] = zwin if zwin is not None else (t0, t1)
@@ -259,7 +287,8 @@ def _target_piece(t, k, F, C, I, bx, by, bz, kx0, kx1, ky0, ktop, kblack, out,
                    + C[k, 7]) * u + C[k, 6]
         z = (1.0 - wz) * za + wz * zr
     if use_floor and I[k, CLEAR] != 0:
-        fl = key_floor(x, y, kx0, kx1, ky0, ktop, kblack, I[k, EXA], I[k, EXB])
+        fl = key_floor(x, y, kx0, kx1, ky0, ktop, kblack, I[k, EXA] if t <= F[k, XA1] else -1,
+                       I[k, EXB] if t >= F[k, XB0] else -1)
         if fl > -100.0:
             z = _smax(z, fl, SMOOTH_MM)
     out[0] = x
@@ -299,7 +328,9 @@ def plan_deficit(t, p, F, I, kx0, kx1, ky0, ktop, kblack):
     for i in range(n):
         k = min(max(np.searchsorted(t0, t[i], side="right") - 1, 0), P - 1)
         if I[k, CLEAR] != 0:
-            fl = key_floor(p[i, 0], p[i, 1], kx0, kx1, ky0, ktop, kblack, I[k, EXA], I[k, EXB])
+            fl = key_floor(p[i, 0], p[i, 1], kx0, kx1, ky0, ktop, kblack,
+                           I[k, EXA] if t[i] <= F[k, XA1] else -1,
+                           I[k, EXB] if t[i] >= F[k, XB0] else -1)
             if fl - p[i, 2] > 0.0:
                 out[i] = fl - p[i, 2]
     return out
@@ -320,6 +351,8 @@ def _set_piece(F, C, I, k, t0, t1, mode, wza, wzb, zs, ze, wxa, wxb, ws, we, ax,
     F[k, WE] = we
     F[k, AX] = ax
     F[k, AY] = ay
+    F[k, XA1] = np.inf
+    F[k, XB0] = -np.inf
     I[k, MODE] = mode
     I[k, EXA] = exa
     I[k, EXB] = exb
@@ -371,6 +404,9 @@ def gap_pieces(kind, H, phi, t_from, t_to, bed, top_prev, v, ax, ay, exa, exb, h
         _quintic_nb(H + h_end, 0.0, h_end, -v, t_to - tm, c)
         for j in range(6):
             C[2, 6 + j] = c[j]
+        for k in range(3):
+            F[k, XA1] = t_up + EX_AFTER_S
+            F[k, XB0] = t_to - EX_BEFORE_S
         return F, C, I, t_up
     _set_piece(F, C, I, 0, t_from, tm, 2, 0.0, 1.0, t_from, tm, 1.0, 1.0, t_from, t_from,
                0.0, 0.0, exa, exb, 1)
@@ -384,6 +420,10 @@ def gap_pieces(kind, H, phi, t_from, t_to, bed, top_prev, v, ax, ay, exa, exb, h
         C[1, 6 + j] = c[j]
     _set_piece(F, C, I, 2, t_to, t_to, 2, 1.0, 1.0, tm, tm, 1.0, 1.0, tm, tm, 0.0, 0.0, exa, exb,
                1)
+    for k in range(3):   # from the free path: exa is the key approached
+        I[k, EXB] = exa
+        I[k, EXA] = -1
+        F[k, XB0] = t_to - EX_BEFORE_S
     return F[:2].copy(), C[:2].copy(), I[:2].copy(), t_from
 
 
@@ -467,9 +507,22 @@ def _masked_solve(H, g, mu, free, L, x):
         x[r] = v / L[r, r]
 
 
+@njit(cache=True, fastmath=True)
+def _barrier(x, lo, hi, m):
+    """Soft bound: (lo + m − x)² inside the margin m above lo (and likewise below hi), else
+    0; returns the value and its first and second derivatives in x."""
+    a = lo + m - x
+    if a > 0.0:
+        return a * a, -2.0 * a, 2.0
+    b = x - (hi - m)
+    if b > 0.0:
+        return b * b, 2.0 * b, 2.0
+    return 0.0, 0.0, 0.0
+
+
 @njit(cache=True)
 def hand_ik(t, qb, targets, wts, theta_src, theta_scale, parents, offsets, dof_start, dof_count,
-            dof_axis, dof_joint, anc, tips, col, lam, lo, hi, iters):
+            dof_axis, dof_joint, anc, tips, col, lam, lo, hi, iters, bmargin):
     """The hand's joints putting all five fingertips on their targets (n, 5, 3), per
     sample: bounded Levenberg-Marquardt (active set at the bounds) over the q indices
     with col[q] >= 0 (the wrist and every finger joint), minimising
@@ -528,6 +581,8 @@ def hand_ik(t, qb, targets, wts, theta_src, theta_scale, parents, offsets, dof_s
         for j in range(m):
             k = idx[j]
             def_f += lam[j] * (q[k] - qb[i, k]) ** 2
+            bv, _b1, _b2 = _barrier(q[k], lo[k], hi[k], bmargin[j])
+            def_f += IK_BOUND_W * bv
         fcur = def_f
         mu = 1e-3
         for it in range(iters):
@@ -554,14 +609,15 @@ def hand_ik(t, qb, targets, wts, theta_src, theta_scale, parents, offsets, dof_s
                 acc = 0.0
                 for a in range(3 * nt):
                     acc += Jac[a, r] * e[a]
-                g[r] = acc - lam[r] * (q[idx[r]] - qb[i, idx[r]])
+                bv, b1, b2 = _barrier(q[idx[r]], lo[idx[r]], hi[idx[r]], bmargin[r])
+                g[r] = acc - lam[r] * (q[idx[r]] - qb[i, idx[r]]) - 0.5 * IK_BOUND_W * b1
                 for c in range(r, m):
                     acc = 0.0
                     for a in range(3 * nt):
                         acc += Jac[a, r] * Jac[a, c]
                     H[r, c] = acc
                     H[c, r] = acc
-                H[r, r] += lam[r]
+                H[r, r] += lam[r] + 0.5 * IK_BOUND_W * b2
             accepted = False
             fn = fcur
             for _ in range(8):
@@ -593,6 +649,8 @@ def hand_ik(t, qb, targets, wts, theta_src, theta_scale, parents, offsets, dof_s
                 for j in range(m):
                     k = idx[j]
                     fn += lam[j] * (qn[k] - qb[i, k]) ** 2
+                    bv, _b1, _b2 = _barrier(qn[k], lo[k], hi[k], bmargin[j])
+                    fn += IK_BOUND_W * bv
                 if fn <= fcur:
                     accepted = True
                     break
@@ -771,6 +829,7 @@ class HandTrajectory:
     lifts: dict[int, object] = field(default_factory=dict)   # finger -> C2 spline of the lift
     ik_lambda: float = 50.0
     ik_iters: int = 8
+    smooth: tuple | None = None    # (C2 spline of the smoothed IK deviation, IK columns)
 
     def base(self, t: np.ndarray) -> np.ndarray:
         t = np.asarray(t, float)
@@ -811,10 +870,11 @@ class HandTrajectory:
 
     def ik_lam(self, f: int) -> np.ndarray:
         """Per-joint IK regularisation toward the base (mm²/rad²) of one finger: the MCP
-        spread and the thumb's CMC move only when flexion alone cannot reach."""
+        spread (IK_STIFF times) moves only when flexion alone cannot reach; the thumb CMC
+        (IK_CMC times) a little stiffer than the thumb MCP and IP."""
         qidx = self.chains[f][1]
         names = [self.arm.q_names[i] for i in qidx]
-        return np.array([self.ik_lambda * (IK_STIFF if ("Spread" in n or "CMC" in n) else 1.0)
+        return np.array([self.ik_lambda * (IK_STIFF if "Spread" in n else (IK_CMC if "CMC" in n else 1.0))
                          for n in names])
 
     def _hand_ik_setup(self):
@@ -833,17 +893,35 @@ class HandTrajectory:
 
     def q(self, t: np.ndarray, clamp: bool = True, with_residual: bool = False):
         """Joint angles (n, Q) at times t: the base, with the wrist and the fingers solved
-        by the whole-hand IK onto the planned fingertip targets."""
+        by the whole-hand IK onto the planned fingertip targets — once the trajectory is
+        finished (`smooth_hand`), the IK's deviation from the base smoothed in time,
+        interpolated (C2) from a dense grid. `with_residual` (the IK's fingertip
+        residuals, mm) always solves afresh."""
+        if self.smooth is None or with_residual:
+            return self.q_ik(t, clamp, with_residual)
+        t = np.asarray(t, float)
+        qb = self.base(t)
+        sp, col = self.smooth
+        ik = col >= 0
+        q = qb.copy()
+        q[:, ik] = np.clip(qb[:, ik] + sp(np.clip(t, sp.t[0], sp.t[-1])), self.arm.lo[ik],
+                           self.arm.hi[ik])
+        if clamp:
+            q = np.clip(q, self.arm.lo, self.arm.hi)
+        return q
+
+    def q_ik(self, t: np.ndarray, clamp: bool = True, with_residual: bool = False):
+        """Joint angles (n, Q) at times t: the base, with the wrist and the fingers solved
+        by the whole-hand IK onto the planned fingertip targets, sample by sample."""
         t = np.asarray(t, float)
         qb = self.base(t)
         tg, _, _ = self.targets(t, qb)
         col, lam = self._hand_ik_setup()
         tgt = np.ascontiguousarray(np.stack([tg[f] for f in range(5)], axis=1))
         qc = np.clip(qb, self.arm.lo, self.arm.hi)
-        w = np.ascontiguousarray(np.stack([1.0 + (IK_CONTACT - 1.0) * self.contact(f, t)
-                                           for f in range(5)], axis=1))
+        w = np.ascontiguousarray(np.stack([self.tip_weight(f, t) for f in range(5)], axis=1))
         q, r = hand_ik(t, qc, tgt, w, *self.kin.objective_args()[:10], col, lam, self.arm.lo,
-                       self.arm.hi, self.ik_iters)
+                       self.arm.hi, self.ik_iters, self._bound_margins(col, len(lam)))
         fixed = col < 0            # shoulder..forearm: the base's values, unclamped
         q[:, fixed] = qb[:, fixed]
         if clamp:
@@ -851,8 +929,25 @@ class HandTrajectory:
         res = {f: r[:, f] for f in range(5)}
         return (q, res) if with_residual else q
 
-    def contact(self, f: int, t: np.ndarray) -> np.ndarray:
-        """1 while finger f holds a key, falling C2-smoothly to 0 within HOLD_GUARD_S."""
+    def _bound_margins(self, col: np.ndarray, m: int) -> np.ndarray:
+        """Per IK coordinate the margin (rad) inside its range where the soft bound acts:
+        IK_BOUND_MARGIN (at most a quarter of the range) for the finger and thumb flexions
+        (the keyframes keep those as far inside: `keyframes.working_range`), none for the
+        wrist, the spreads and the thumb's CMC."""
+        out = np.zeros(m)
+        for k in range(self.arm.n_q):
+            n = self.arm.q_names[k]
+            if col[k] >= 0 and "Flexion" in n and "Wrist" not in n and "CMC" not in n:
+                out[col[k]] = min(IK_BOUND_MARGIN, 0.25 * (self.arm.hi[k] - self.arm.lo[k]))
+        return out
+
+    def tip_weight(self, f: int, t: np.ndarray) -> np.ndarray:
+        """Weight of finger f's tip target in the hand IK: 1 when free, IK_CONTACT on a key
+        (C2 ramps of HOLD_GUARD_S)."""
+        return 1.0 + (IK_CONTACT - 1.0) * self.contact(f, t)
+
+    def contact(self, f: int, t: np.ndarray, guard: float = HOLD_GUARD_S) -> np.ndarray:
+        """1 while finger f holds a key, falling C2-smoothly to 0 within `guard` s."""
         engs = self.engagements.get(f, [])
         if not engs:
             return np.zeros(len(t))
@@ -862,7 +957,7 @@ class HandTrajectory:
         j = np.clip(i + 1, 0, len(a) - 1)
         d_i = np.maximum(np.maximum(a[i] - t, t - z[i]), 0.0)
         d_j = np.maximum(np.maximum(a[j] - t, t - z[j]), 0.0)
-        return 1.0 - _minjerk(np.minimum(d_i, d_j) / HOLD_GUARD_S)
+        return 1.0 - _minjerk(np.minimum(d_i, d_j) / guard)
 
     def engaged(self, f: int, t: np.ndarray) -> np.ndarray:
         """The key finger f is in contact with at each time (-1: none): from its strike
@@ -924,6 +1019,7 @@ class TrajectorySettings:
     finger_reach_mm: float = 8.0    # ... and takes only what the fingers cannot lift themselves
     hold_tol_mm: float = 1.0        # a held tip further than this from its key: let go earlier
     hold_drift_mm: float = 6.0      # ... and so when the hand has carried it this far away
+    smooth: bool = True             # smooth the free fingers' joint motion (smooth_hand)
 
 
 def _finger_chain(arm: ArmModel, f: int):
@@ -1071,7 +1167,8 @@ class _Planner:
         we = tr + RISE_S + BLEND_S
         win = dict(mode=1, wz=(0.0, 1.0), zwin=(t_up, we), wx=(0.0, 1.0),
                    xwin=(tr, min(we, tr + XY_HANDOVER_S)),
-                   anchor=(e.x, e.y), ex=(e.strike.midi, -1))
+                   anchor=(e.x, e.y), ex=(e.strike.midi, -1),
+                   exwin=(t_up + EX_AFTER_S, -np.inf))
         pb.piece(tr, tr + RISE_S, za=c, **win)
         pb.piece(tr + RISE_S, we, za=[hr], **win)
 
@@ -1141,7 +1238,74 @@ def build_hand_trajectory(arm: ArmModel, kin: Kinematics, frames: list[Keyframe]
                 e.tau, e.depth = dip_profile(e.strike)
             traj.plans[f] = planner.plan(f, traj.engagements[f])
         clearance_lifts(traj, t_end=last + 1.5)
+    if st.smooth:
+        smooth_hand(traj, t_end=last + 1.5)
     return traj
+
+
+def _whittaker3(y: np.ndarray, w: np.ndarray, lam: float) -> np.ndarray:
+    """Weighted smoother of the columns of y (n, m): minimises Σ w (z − y)² + lam Σ (Δ³z)²
+    (a banded SPD solve: w large keeps z on y, w small lets the third differences — the
+    jerk — decide)."""
+    from scipy.linalg import solveh_banded
+
+    n = len(y)
+    if n < 8:
+        return y.copy()
+    # D3ᵀD3 as upper banded form (bandwidth 3)
+    d = np.array([-1.0, 3.0, -3.0, 1.0])
+    ab = np.zeros((4, n))
+    r = n - 3                      # rows of D3; row i touches columns i..i+3
+    for a in range(4):
+        for b in range(a, 4):
+            ab[3 - (b - a), b:b + r] += lam * d[a] * d[b]
+    ab[3] += w
+    return solveh_banded(ab, w[:, None] * y, check_finite=False)
+
+
+def _key_window(traj: HandTrajectory, f: int, t: np.ndarray) -> np.ndarray:
+    """1 from SMOOTH_PRE_S before each strike of finger f (its final descent) until
+    SMOOTH_POST_S after the tip is back above the key, falling C2-smoothly to 0 over
+    SMOOTH_RAMP_S."""
+    out = np.zeros(len(t))
+    for e in traj.engagements.get(f, []):
+        a = e.strike.time_s - SMOOTH_PRE_S
+        z = max(e.strike.release_s, e.strike.time_s + e.tau, e.t_out) + SMOOTH_POST_S
+        d = np.maximum(np.maximum(a - t, t - z), 0.0)
+        out = np.maximum(out, 1.0 - _minjerk(d / SMOOTH_RAMP_S))
+    return out
+
+
+def smooth_hand(traj: HandTrajectory, t_end: float, rate: float = SMOOTH_RATE_HZ) -> None:
+    """Finish the trajectory: the whole-hand IK on a dense grid, its deviation from the base
+    smoothed in time by `_whittaker3` — weight SMOOTH_CONTACT_W on a fingertip on its key
+    (the contact ramps of `contact`), 1 where it is free, so only the free flight is
+    smoothed — and stored as a C2 spline that `q` adds to the base. The per-sample IK
+    changes branch or meets a limit now and then (a kink: a large jerk); smoothing the
+    free fingers' joints removes it without moving a tip on its key."""
+    from scipy.interpolate import make_interp_spline
+
+    t0 = min(float(traj.T[0]) - 1.0, 0.0)
+    t = np.arange(t0, t_end, 1.0 / rate)
+    q = traj.q_ik(t)
+    qb = traj.base(t)
+    col, _ = traj._hand_ik_setup()
+    ik = np.flatnonzero(col >= 0)
+    dev = q[:, ik] - qb[:, ik]
+    c = np.stack([_key_window(traj, f, t) for f in range(5)], axis=1)
+    lam = SMOOTH_LAMBDA * (rate / 240.0) ** 6
+    out = np.empty_like(dev)
+    owner = np.full(len(ik), -1)
+    for f in range(5):
+        for k in traj.chains[f][1]:
+            owner[np.flatnonzero(ik == k)] = f
+    for f in range(-1, 5):         # the wrist (-1) goes with whichever finger is on a key
+        cols = np.flatnonzero(owner == f)
+        if len(cols):
+            cf = c[:, f] if f >= 0 else c.max(axis=1)
+            w = 1.0 + (SMOOTH_CONTACT_W - 1.0) * cf
+            out[:, cols] = _whittaker3(dev[:, cols], w, lam)
+    traj.smooth = (make_interp_spline(t, out, k=3), col)
 
 
 def arm_lifts(traj: HandTrajectory, frames: list[Keyframe], st: TrajectorySettings,
@@ -1182,7 +1346,7 @@ def clearance_lifts(traj: HandTrajectory, rate: float = 200.0, window_s: float =
     Along the planned path (sampled at `rate`), the deficit d(t) below the key floor; its
     running maximum M over ±w; M smoothed by a C2 cubic B-spline kernel of support ±w —
     which is ≥ d everywhere, since every value it averages is ≥ d(t) — and zero during the
-    finger's holds (C2 ramps of HOLD_GUARD_S); stored as a C2 interpolating cubic spline.
+    finger's holds (C2 ramps of LIFT_GUARD_S); stored as a C2 interpolating cubic spline.
     A fingertip is thus raised over the keys in time, not by the instantaneous floor under
     it, and a fast sideways hand meets no steps."""
     from scipy.interpolate import make_interp_spline
@@ -1211,7 +1375,7 @@ def clearance_lifts(traj: HandTrajectory, rate: float = 200.0, window_s: float =
             a = e.strike.time_s
             z = max(e.strike.release_s, a + e.tau)
             dist = np.maximum(np.maximum(a - t, t - z), 0.0)
-            mask = np.minimum(mask, _minjerk(dist / HOLD_GUARD_S))
+            mask = np.minimum(mask, _minjerk(dist / LIFT_GUARD_S))
         traj.lifts[f] = make_interp_spline(t, E * mask, k=3)
 
 
