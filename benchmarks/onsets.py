@@ -22,7 +22,9 @@ Then: one solve (W and the DP only, from prepared features) for >= 1,000 events 
 >= 5 minutes of audio (the takes concatenated), the median of several runs.
 
 Then: performances that differ from the score (omitted events, extra notes, wrong
-pitches) and rolled chords (spread up to 80 ms), with `skip_below` swept on those takes.
+pitches) and rolled chords (spread up to 80 ms), with `skip_below` swept on those takes;
+each take is also solved without the roll detection and without the tempo check (the
+pass-2 stage) as the same-run baseline.
 
 Run: `.venv/bin/python benchmarks/onsets.py [--quick] [--only main|cases|speed]
 [--pieces k545,maple_leaf] [--seconds 45]`
@@ -178,7 +180,7 @@ def scores(est: np.ndarray, truth: np.ndarray) -> tuple[float, float, float]:
 # --------------------------------------------------- performances that differ from the score
 
 CASES = ("omit", "extra", "wrong", "rolled")
-ROLL_SEARCH = {"roll_ms": 100.0, "roll_share": 0.5}
+NO_ROLL = {"roll_ms": 0.0}  # the baseline: refinement without the roll detection (pass 2)
 SKIP_BELOW = (None, -0.3, 0.0, 0.05, 0.1, 0.15, 0.2, 0.3)  # None = no skipping
 
 
@@ -259,6 +261,7 @@ def robustness(workdir: Path, fonts, seed: int, pieces=("k545", "maple_leaf")) -
     print("\nperformances that differ from the score (targets: 6 events per take; "
           "'near' = the targets' neighbours within 25 ms)")
     sweep: dict = {c: [] for c in SKIP_BELOW}
+    pooled = {"roll_on": [], "roll_off": [], "near_on": 0, "near_off": 0, "near_n": 0}
     for k, name in enumerate(pieces):
         score, _, bpm = opening(name, 45.0, workdir)
         for sf in fonts:
@@ -291,19 +294,39 @@ def robustness(workdir: Path, fonts, seed: int, pieces=("k545", "maple_leaf")) -
                     if sc == default.skip_below:
                         line = (f"  {name:11s} {sf.stem:11s} {case:7s} {row['n']:4d} events | all played "
                                 f"{row['a25']:5.1f}% <=25 ms {row['a50']:5.1f}% <=50 ms")
-                        # the roll search (off by default), on the same take
-                        o2 = st.solve(prepared, make_params(st.Params, ROLL_SEARCH), Progress()).outputs["onsets"]
+                        # the baseline on the same take: no roll detection
+                        o2 = st.solve(prepared, make_params(st.Params, NO_ROLL), Progress()).outputs["onsets"]
                         e2 = np.abs(o2.times_s - truth)
                         e2 = np.where(np.isfinite(e2), e2, np.inf)
                         ch = np.array([len(q) > 1 for q in o2.pitches])
-                        line += (f" | chords {row['chords']:5.1f}% <=25 ms; with roll search: all "
+                        if case == "rolled":
+                            pooled["roll_on"].extend((err[ch] <= 0.025).tolist())
+                            pooled["roll_off"].extend((e2[ch] <= 0.025).tolist())
+                        line += (f" | chords {row['chords']:5.1f}% <=25 ms; without roll detection: all "
                                  f"{np.mean(e2[played] <= 0.025) * 100:5.1f}%, chords {np.mean(e2[ch] <= 0.025) * 100:5.1f}%")
                         if case != "rolled":
+                            # the baseline on the same take: no tempo check after the DP
+                            o3 = st.solve(prepared, make_params(st.Params, {"tempo_check": False}),
+                                          Progress()).outputs["onsets"]
+                            e3 = np.abs(o3.times_s - truth)
+                            e3 = np.where(np.isfinite(e3), e3, np.inf)
                             what = {"omit": "omitted", "extra": "extra-note gaps", "wrong": "wrong-pitch"}[case]
-                            line += (f" | near {row['near']}/{row['n_near']} | {what}: skipped {row['t_skip']}, "
+                            if case == "wrong":
+                                pooled["near_on"] += row["near"]
+                                pooled["near_off"] += int(np.sum(e3[near] <= 0.025))
+                                pooled["near_n"] += row["n_near"]
+                            line += (f" | near {row['near']}/{row['n_near']} (without tempo check "
+                                     f"{int(np.sum(e3[near] <= 0.025))}/{row['n_near']}) | {what}: skipped {row['t_skip']}, "
                                      f"flagged {row['t_flag']}, found-or-flagged {row['t_ok']}/{row['n_t']}"
                                      f" | wrongly skipped {row['false_skip']}")
                         print(line, flush=True)
+    if pooled["roll_on"]:
+        print(f"  rolled chords over all rolled takes: {np.mean(pooled['roll_on']) * 100:.1f}% <=25 ms "
+              f"(target >= 95); without roll detection {np.mean(pooled['roll_off']) * 100:.1f}% "
+              f"({len(pooled['roll_on'])} chords)")
+    if pooled["near_n"]:
+        print(f"  wrong-note takes, the targets' neighbours within 25 ms: {pooled['near_on']}/{pooled['near_n']}; "
+              f"without the tempo check {pooled['near_off']}/{pooled['near_n']}")
     print(f"  skip_below sweep over the omit/extra/wrong takes (default {default.skip_below}):")
     print(f"  {'skip_below':>10s} | {'all <=25':>8s} | {'near <=25':>9s} | {'omitted skipped':>15s} "
           f"{'omitted flagged':>15s} | {'wrong ok':>8s} | {'wrongly skipped':>15s}")

@@ -56,13 +56,15 @@ def piano_tone(pitch: int, dur: float, sr: int, amp: float, rng) -> np.ndarray:
 
 
 def make_performance(seed=0, n_events=24, sr=22050, tail=1.0, missing=(), extra=(), wrong=None,
-                     roll=0.0):
+                     roll=0.0, steady=False, pause=None):
     """(Score, Recording, true onset per event). Chords, repeated notes, a melody over a
     bass, soft notes after loud ones. Played otherwise than the score: events in `missing`
     are not played; `extra` (event, pitch) pairs sound a note not in the score halfway
     between that event and the next; `wrong` {event: pitches} plays those pitches
     instead; `roll` > 0 rolls every chord up from its lowest note over `roll` seconds
-    (the truth stays the earliest note)."""
+    (the truth stays the earliest note); `steady` keeps the gaps within ±20 ms of 240 ms
+    (a player's slowly varying tempo) instead of drawing each from 160–320 ms; `pause`
+    (event, seconds) holds that long before the event (a fermata the score does not show)."""
     rng = np.random.default_rng(seed)
     notes, truth = [], []
     t = 0.4
@@ -77,7 +79,9 @@ def make_performance(seed=0, n_events=24, sr=22050, tail=1.0, missing=(), extra=
             notes.append(Note(pitch=p, position=pos, duration=0.5, id=len(notes)))
         truth.append(t)
         pos += 0.5
-        t += rng.uniform(0.16, 0.32)
+        t += 0.24 + rng.uniform(-0.02, 0.02) if steady else rng.uniform(0.16, 0.32)
+        if pause is not None and i + 1 == pause[0]:
+            t += pause[1]
     score = Score(group_events(notes), title="made in code", source="made-in-code", tempo_bpm=120)
     y = np.zeros(int((t + tail) * sr))
     wrong = wrong or {}
@@ -310,18 +314,67 @@ def test_wrong_pitch_is_flagged_or_found_and_neighbours_hold():
 
 
 def test_rolled_chords_take_the_earliest_note():
-    """Chords rolled over 80 ms: the onset is the earliest note. The roll search (off by
-    default: on the FluidSynth renders it costs more on fast music than it gains, see
-    benchmarks/onsets.py) finds it where the plain refinement lands on a later note."""
+    """Chords rolled over 80 ms: the onset is the earliest note (the synthesizer's truth,
+    and the keystroke the motion must meet). Without the roll detection the refinement
+    lands on a roll's later note; with it (the default) on the first."""
     score, rec, truth = make_performance(seed=6, roll=0.08)
     chords = np.array([len(e.pitches) > 1 for e in score.events])
     assert chords.sum() >= 5
-    plain = run(rec, score).outputs["onsets"]
+    plain = run(rec, score, roll_ms=0.0).outputs["onsets"]
     assert np.any(np.abs(plain.times_s - truth)[chords] > 0.05)  # a roll's last note
-    o = run(rec, score, roll_ms=100.0, roll_share=0.3).outputs["onsets"]
+    o = run(rec, score).outputs["onsets"]
     err = np.abs(o.times_s - truth)
     assert np.all(err[chords] <= 0.025), err[chords]
     assert np.mean(err <= 0.025) >= 0.95
+
+
+def test_roll_detection_leaves_unrolled_chords_alone(perf):
+    """On a take whose chords are played together (spread ≤ 12 ms) the roll detection
+    changes no onset by more than a fine frame."""
+    score, rec, truth = perf
+    st = OnsetDP()
+    prepared = st.prepare({"audio": rec, "score": score}, make_params(st.Params, {}), Progress())
+    on = st.solve(prepared, make_params(st.Params, {}), Progress()).outputs["onsets"]
+    off = st.solve(prepared, make_params(st.Params, {"roll_ms": 0.0}), Progress()).outputs["onsets"]
+    assert np.max(np.abs(on.times_s - off.times_s)) <= 0.006
+
+
+def test_wrong_pitch_equal_to_the_next_event_does_not_pull_it():
+    """A wrong note with the next event's pitch: that event's pitch rises twice (at the
+    wrong note and at its own onset). The tempo check re-solves the run with a band
+    prior from the neighbours' local tempo, so the next event stays on its own onset."""
+    from pianocg_plugins.onset_dp.tempo import expected_times
+
+    wrong = {5: (76,), 13: (76,), 21: (76,)}  # events 6, 14, 22 play 76
+    score, rec, truth = make_performance(seed=8, n_events=28, wrong=wrong, steady=True)
+    assert all(score.events[k + 1].pitches == (76,) for k in wrong)
+    nxt = np.array([k + 1 for k in wrong])
+    plain = run(rec, score, tempo_check=False).outputs["onsets"]
+    assert np.any(np.abs(plain.times_s[nxt] - truth[nxt]) > 0.1)  # the DP alone is pulled
+    res = run(rec, score)
+    o = res.outputs["onsets"]
+    assert res.report["tempo_moved"] >= 1
+    assert np.all(np.abs(o.times_s[nxt] - truth[nxt]) <= 0.025), o.times_s[nxt] - truth[nxt]
+    ok = np.setdiff1d(np.arange(len(o)), list(wrong))
+    assert np.mean(np.abs(o.times_s[ok] - truth[ok]) < 0.025) >= 0.95
+    # the local time map is robust: an event moved by a whole gap is still expected where
+    # its neighbours' tempo puts it
+    t = truth.copy()
+    t[6] = truth[5]
+    nominal = np.array([e.position for e in score.events]) * (truth[-1] - truth[0]) / (
+        score.events[-1].position - score.events[0].position)
+    exp, slope = expected_times(t, nominal)
+    assert abs(exp[6] - truth[6]) < abs(t[6] - truth[6]) / 2
+
+
+def test_tempo_check_leaves_a_pause_alone():
+    """A pause the score does not show (0.6 s before one event) breaks the time map on one
+    side only: the events beside it are explained by the other side and stay put."""
+    score, rec, truth = make_performance(seed=9, n_events=28, steady=True, pause=(14, 0.6))
+    on = run(rec, score).outputs["onsets"]
+    off = run(rec, score, tempo_check=False).outputs["onsets"]
+    np.testing.assert_array_equal(on.times_s, off.times_s)
+    assert np.all(np.abs(on.times_s[12:17] - truth[12:17]) <= 0.025)
 
 
 def test_pitches_that_never_sound_are_low_confidence(perf):

@@ -141,6 +141,8 @@ class Features:
     duration_s: float
     inside: np.ndarray | None = None  # sets × coarse frames: share of the flux in the bands
     coverage: np.ndarray | None = None  # per set: share of the bins its bands cover
+    g: np.ndarray | None = None  # pitches × coarse frames: band rise of every piano pitch in
+    # the long window (semitone-resolved down to the bass: the roll detection's evidence)
 
     @property
     def hop_s(self) -> float:
@@ -258,4 +260,5 @@ def compute_features(y: np.ndarray, sr: int, event_pitches: list[tuple[int, ...]
     tick(1.0, "features ready")
     return Features(sr=sr, hop_fine=hop_fine, pool=pool, tuning=float(tuning), g_fine=g_fine,
                     w=w, n=n, w_scale=scale, event_set=event_set, sets=sets,
-                    duration_s=len(y) / sr, inside=inside, coverage=coverage)
+                    duration_s=len(y) / sr, inside=inside, coverage=coverage,
+                    g=np.ascontiguousarray(g))

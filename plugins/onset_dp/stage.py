@@ -21,9 +21,11 @@ from workbench.stages import Param, Problem, Progress, Stage, StageResult
 
 from .dp import solve_dp
 from .features import ANALYSIS_RATE, MIDI_HI, MIDI_LO, Features, compute_features, to_analysis_rate
-from .refine import margins, refine_frames
+from .refine import margins, refine_frames, roll_onsets
+from .tempo import tempo_check
 
 FINE_HOP = 128  # samples at the analysis rate: 5.8 ms
+ROLL_LEAD_MS = 12.0  # a roll's earlier note must lead the chord's onset by more than this
 
 
 @dataclass
@@ -46,6 +48,10 @@ class OnsetParams:
         "events the score puts far apart must be at least this share of their score "
         "distance apart (the score stretched to the audio's length); 0 = min gap only",
         min=0.0, max=0.9, step=0.05, live=True)] = 0.35
+    tempo_check: Annotated[bool, Param(
+        "after the DP, events placed far from the time their neighbours' local tempo "
+        "expects are solved again with a band prior (a wrong note with the next event's "
+        "pitch must not pull that event onto itself)", live=True)] = True
     low_confidence: Annotated[float, Param(
         "events with a confidence below this are listed as problems", min=0.0, max=1.0,
         step=0.05, live=True)] = 0.3
@@ -68,12 +74,13 @@ class OnsetParams:
     refine_after_ms: Annotated[float, Param("refinement looks this far after the DP frame",
                                             unit="ms", min=0.0, max=300.0, live=True)] = 80.0
     roll_ms: Annotated[float, Param(
-        "a chord's refinement looks this far back for the first note of a roll (each pitch "
-        "timed on its own; the earliest starts the event); 0 = no roll search", unit="ms",
-        min=0.0, max=300.0, live=True)] = 0.0
-    roll_share: Annotated[float, Param(
-        "roll search: a pitch counts if its rise reaches this share of the chord's strongest",
-        min=0.05, max=1.0, step=0.05, live=True)] = 0.3
+        "rolled chords: each pitch of a chord is timed on its own this far back (never past "
+        "the middle to the previous onset); a clearly earlier, confirmed pitch onset starts "
+        "the event (its earliest note); 0 = off", unit="ms", min=0.0, max=300.0,
+        live=True)] = 100.0
+    roll_ratio: Annotated[float, Param(
+        "roll detection: an earlier pitch rise counts if it is this many times that pitch's "
+        "rise at the chord's onset", min=1.0, max=5.0, step=0.1, live=True)] = 1.5
     tolerance_cents: Annotated[float, Param(
         "half-width of each pitch band (pianos are not exactly on pitch)", unit="cents",
         min=5.0, max=60.0)] = 40.0
@@ -199,12 +206,18 @@ class OnsetDP(Stage):
         skip = -params.skip_below if params.skip else None  # the DP's floor is −skip
         frames, value = solve_dp(f.w, f.n, f.event_set, params.noise, skip, gap)
         dp_s = time.perf_counter() - t0
+        moved = 0
+        if params.tempo_check and prepared.nominal_gap_s is not None:
+            frames, moved = tempo_check(frames, f.w, f.n, f.event_set, params.noise, skip, gap,
+                                        np.cumsum(prepared.nominal_gap_s), f.hop_s)
         progress(0.5, "refining")
         fh = f.fine_hop_s * 1000.0
         pos = refine_frames(frames, gap * f.pool // 2, f.g_fine, prepared.pitch_idx, prepared.pitch_ptr, f.pool,
                             int(round(params.refine_before_ms / fh)),
-                            int(round(params.refine_after_ms / fh)), params.refine_share,
-                            int(round(params.roll_ms / fh)), params.roll_share)
+                            int(round(params.refine_after_ms / fh)), params.refine_share)
+        if params.roll_ms > 0 and f.g is not None:
+            pos = roll_onsets(pos, f.g_fine, f.g, prepared.pitch_idx, prepared.pitch_ptr, f.pool,
+                              int(round(params.roll_ms / fh)), ROLL_LEAD_MS / fh, params.roll_ratio)
         times = (pos - 0.5) * f.fine_hop_s - params.latency_ms / 1000.0
         times = np.where(frames >= 0, np.maximum(times, 0.0), np.nan)
         chosen, alt = margins(frames, f.w, f.n, f.event_set, params.noise, int(gap.min()),
@@ -242,7 +255,7 @@ class OnsetDP(Stage):
                   "skip": params.skip, "skip_below": params.skip_below, "min_gap_ms": params.min_gap_ms,
                   "frames": int(f.frames), "hop_ms": round(f.hop_s * 1000, 3),
                   "tuning_cents": round(f.tuning * 100, 1), "objective": value,
-                  "skipped": int(skipped.sum()),
+                  "skipped": int(skipped.sum()), "tempo_moved": int(moved),
                   "low_confidence": int((placed & (conf < params.low_confidence)).sum()),
                   "median_confidence": float(np.median(conf)) if len(conf) else 0.0,
                   "audio_s": round(f.duration_s, 3)}
