@@ -142,7 +142,7 @@ class OnsetDP(Stage):
 
     name = "onset_dp"
     title = "Onsets in the audio from the score (DP)"
-    version = "1"
+    version = "3"  # 3: roll detection per pitch, tempo check
     inputs = ("audio", "score")
     outputs = ("onsets",)
     Params = OnsetParams
