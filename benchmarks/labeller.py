@@ -17,6 +17,8 @@ Figures printed:
 * a 5-minute 240 Hz capture of 50 markers: seconds and frames per second (target ≤ 30 s);
 * the sample sessions' realistic captures (`labeller_sessions.py`): accuracy of the raw
   and the system capture against the truth, the system's swaps repaired, fill error.
+
+    .venv/bin/python benchmarks/labeller.py [SESSIONS_ROOT]
 """
 
 from __future__ import annotations
@@ -165,21 +167,28 @@ def main() -> None:
                        {k: v for k, v in ms.reference.items() if k in keep},
                        [[n for n in c if n in keep] for c in ms.clusters], ms.max_speed_mm_s)
     fx = inject_faults(long, seed=14)
-    t = time.perf_counter()
-    res = label_capture(fx.raw, lms)
-    t_long = time.perf_counter() - t
-    s = score(res.capture.positions, res.capture.names, long, fx, res.capture.filled)
     ti = [long.names.index(n) for n in lms.names]
-    t = time.perf_counter()
-    nv = naive_track(fx.raw, lms.names, fx.measured[0, ti])
-    t_nv = time.perf_counter() - t
+    # both twice, interleaved, the better time of each (the machine is shared: one run
+    # of either can be slowed by other work)
+    t_long = t_nv = np.inf
+    for _ in range(2):
+        t = time.perf_counter()
+        nv = naive_track(fx.raw, lms.names, fx.measured[0, ti])
+        t_nv = min(t_nv, time.perf_counter() - t)
+        t = time.perf_counter()
+        res = label_capture(fx.raw, lms)
+        t_long = min(t_long, time.perf_counter() - t)
+    s = score(res.capture.positions, res.capture.names, long, fx, res.capture.filled)
     sn = score(nv, lms.names, long, fx)
+    rep = res.report
     print(f"5-minute capture: {long.n_frames} frames × {long.n_markers} markers at 240 Hz: labelled in "
           f"{t_long:.1f} s = {long.n_frames / t_long:.0f} frames/s (target ≤ 30 s), accuracy "
-          f"{s['accuracy'] * 100:.3f}%; track {res.report['track_s']:.1f} s")
+          f"{s['accuracy'] * 100:.3f}%; track {rep['track_s']:.1f} s, segments {rep['relabel_s']:.1f} s, "
+          f"swaps + fill {rep['solve_s'] - rep['track_s'] - rep['relabel_s']:.1f} s")
     print(f"  naive on the same: {t_nv:.1f} s = {long.n_frames / t_nv:.0f} frames/s, accuracy "
-          f"{sn['accuracy'] * 100:.3f}%; speed ratio ours/naive = {t_nv / t_long:.2f}× as fast")
-    labeller_sessions.main()
+          f"{sn['accuracy'] * 100:.3f}%; speed ratio ours/naive = {t_nv / t_long:.2f}× as fast "
+          f"(target ≥ 1; best of 2 runs each)")
+    labeller_sessions.main(root=Path(sys.argv[1]) if len(sys.argv) > 1 else None)
     print(f"benchmark wall time {time.perf_counter() - t0:.0f} s")
 
 

@@ -17,11 +17,18 @@ calibration model would do) — it prints:
 * fill error on gaps of ≤ 100 frames against the true positions (mean ≤ 5 mm, p95 ≤ 15);
 * frames per second.
 
-    .venv/bin/python benchmarks/labeller_sessions.py [SESSION ...]
+    .venv/bin/python benchmarks/labeller_sessions.py [--root DIR] [--breakdown] [SESSION ...]
+
+`--root DIR` reads the sessions from DIR (e.g. sessions made by
+`tools/make_sample_sessions.py --out DIR`) instead of `sample_sessions/`;
+`--breakdown` prints the errors by marker kind (key, fingertip, PIP, MCP, hand, wrist,
+arm) and cause (wrong identity: another marker's point / a swap, where that marker took
+ours too / a ghost taken / missing or filled while the raw data held the point).
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 import time
@@ -39,8 +46,8 @@ ROOT = Path(__file__).resolve().parents[1]
 SESSIONS = ("k545", "maple_leaf")
 
 
-def load(name: str) -> dict | None:
-    d = ROOT / "sample_sessions" / name
+def load(name: str, root: Path | None = None) -> dict | None:
+    d = (root or ROOT / "sample_sessions") / name
     need = [d / "capture_raw.c3d", d / "capture_system.c3d", d / "model.toml",
             d / "truth" / "labelled.c3d", d / "truth" / "raw_map.npz"]
     if not all(p.exists() for p in need):
@@ -105,7 +112,69 @@ def swaps_repaired(out: Capture, s: dict, meas: np.ndarray) -> tuple[int, int]:
     return good, len(s["swaps"])
 
 
-def run_session(s: dict) -> list[dict]:
+KINDS = ("key", "fingertip", "PIP", "MCP", "hand", "wrist", "arm")
+CAUSES = ("wrong id", "swapped", "ghost", "missing", "filled")
+
+
+def kind_of(name: str) -> str:
+    u = name.upper()
+    if u.startswith("KEY_"):
+        return "key"
+    if u.endswith("_NAIL"):
+        return "fingertip"
+    if u.endswith(("_PIP", "_DIP", "_IP")):
+        return "PIP"
+    if u.endswith(("_MCP", "_CMC")):
+        return "MCP"
+    if "_HAND_" in u:
+        return "hand"
+    if "_WRIST_" in u:
+        return "wrist"
+    return "arm"
+
+
+def breakdown(out: Capture, s: dict, meas: np.ndarray) -> dict:
+    """Counts of wrong marker-frames (held, output not within 2 mm) by kind and cause."""
+    tn = s["truth"].names
+    ti = np.array([tn.index(n) for n in out.names])
+    M = len(ti)
+    m_meas = meas[:, ti]
+    held = ~np.isnan(m_meas).any(axis=2)
+    err = np.linalg.norm(out.positions - m_meas, axis=2)
+    bad = held & ~(err <= 2.0)
+    table = {k: dict.fromkeys(CAUSES, 0) for k in KINDS}
+    kinds = [kind_of(n) for n in out.names]
+    filled = out.filled if out.filled is not None else np.zeros(bad.shape, bool)
+    for f, m in zip(*np.nonzero(bad)):
+        p = out.positions[f, m]
+        if np.isnan(p).any():
+            c = "missing"
+        elif filled[f, m]:
+            c = "filled"
+        else:
+            d = np.linalg.norm(m_meas[f] - p, axis=1)
+            j = int(np.nanargmin(np.where(np.isnan(d), np.inf, d)))
+            if d[j] < 0.5:
+                c = "swapped" if np.linalg.norm(out.positions[f, j] - m_meas[f, m]) < 0.5 else "wrong id"
+            else:
+                c = "ghost"
+        table[kinds[m]][c] += 1
+    per = {k: int(held[:, [i for i in range(M) if kinds[i] == k]].sum()) for k in KINDS}
+    return {"table": table, "held": per}
+
+
+def print_breakdown(b: dict, indent: str = "      ") -> None:
+    print(indent + f"{'kind':10s} {'held':>7s} " + " ".join(f"{c:>9s}" for c in CAUSES) + "   error %")
+    for k in KINDS:
+        row = b["table"][k]
+        tot = sum(row.values())
+        if b["held"][k] == 0:
+            continue
+        print(indent + f"{k:10s} {b['held'][k]:7d} " + " ".join(f"{row[c]:9d}" for c in CAUSES)
+              + f"   {100.0 * tot / max(b['held'][k], 1):6.2f}")
+
+
+def run_session(s: dict, show_breakdown: bool = False) -> list[dict]:
     meas = measured_points(s)
     raw = s["raw"]
     held = (~np.isnan(meas).any(axis=2)).mean()
@@ -134,20 +203,32 @@ def run_session(s: dict) -> list[dict]:
         print(f"    system: accuracy {sy['accuracy'] * 100:7.3f}%  wrong {sy['wrong']:5d}  missed {sy['missed']:5d}  "
               f"swaps repaired {rep}/{tot}  fill mean {sy['fill_mean']:.2f} mm, p95 {sy['fill_p95']:.2f} mm   "
               f"{raw.n_frames / t_sys:6.0f} frames/s")
+        if show_breakdown:
+            print("      raw capture, errors by kind and cause:")
+            print_breakdown(breakdown(r.capture, s, meas))
+            print("      system capture:")
+            print_breakdown(breakdown(y.capture, s, meas))
         rows.append({"session": s["name"], "model": label, "raw": sr["accuracy"], "system": sy["accuracy"]})
     return rows
 
 
-def main(names: list[str] | None = None) -> list[dict]:
+def main(names: list[str] | None = None, root: Path | None = None,
+         show_breakdown: bool = False) -> list[dict]:
     rows = []
     for n in names or SESSIONS:
-        s = load(n)
+        s = load(n, root)
         if s is None:
-            print(f"session {n}: no capture files yet (sample_sessions/{n}/capture_raw.c3d …), skipped")
+            print(f"session {n}: no capture files yet ({(root or ROOT / 'sample_sessions') / n}/capture_raw.c3d …), "
+                  "skipped")
             continue
-        rows += run_session(s)
+        rows += run_session(s, show_breakdown)
     return rows
 
 
 if __name__ == "__main__":
-    main(sys.argv[1:] or None)
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("sessions", nargs="*")
+    ap.add_argument("--root", type=Path, default=None)
+    ap.add_argument("--breakdown", action="store_true")
+    a = ap.parse_args()
+    main(a.sessions or None, a.root, a.breakdown)

@@ -433,25 +433,45 @@ def test_markerset_model(tmp_path):
     assert ms.names == truth.names
     assert ms.segment_of("R_INDEX_NAIL") == "R_INDEX_DISTAL"
     assert ms.key_markers == ["KEY_60", "KEY_64"]
-    assert ms.clusters == [["R_HAND_D1", "R_HAND_D2", "R_HAND_D3"]]
+    # rigid clusters: the dorsum with the MCP heads (here the wrist does not bend: the
+    # forearm's markers are rigid with them too); no marker in two clusters
+    assert len(ms.clusters) == 1
+    assert {"R_HAND_D1", "R_HAND_D2", "R_HAND_D3", "R_INDEX_MCP", "R_LITTLE_MCP"} <= set(ms.clusters[0])
+    assert not {"R_INDEX_PIP", "R_INDEX_NAIL", "R_THUMB_NAIL"} & set(ms.clusters[0])
+    for c in ms.clusters:
+        for a in c:
+            for b in c:
+                d = np.linalg.norm(truth.marker(a) - truth.marker(b), axis=1)
+                assert d.std() <= 0.5
     pairs = {frozenset((l.a, l.b)) for l in ms.links}
     assert frozenset(("R_HAND_D1", "R_HAND_D2")) in pairs        # rigid hand
     assert frozenset(("R_INDEX_MCP", "R_HAND_D3")) in pairs
     assert frozenset(("R_INDEX_NAIL", "R_HAND_D1")) not in pairs  # across moving joints
     assert not any(l.a.startswith("KEY_") or l.b.startswith("KEY_") for l in ms.links)
+    # links along each finger chain, with the range of motion as tolerance
+    assert {frozenset(("R_INDEX_NAIL", "R_INDEX_DIP")), frozenset(("R_INDEX_DIP", "R_INDEX_PIP")),
+            frozenset(("R_INDEX_PIP", "R_INDEX_MCP")), frozenset(("R_THUMB_NAIL", "R_THUMB_IP")),
+            frozenset(("R_INDEX_PIP", "R_MIDDLE_MCP"))} <= pairs
     for l in ms.links:
         d = np.linalg.norm(truth.marker(l.a) - truth.marker(l.b), axis=1)
         assert np.abs(d - l.length_mm).max() <= l.tolerance_mm
     body = [n for n in truth.names if not n.startswith("KEY_")]
     assert all(ms.links_of(n) for n in body)
     ref = ms.reference_array()
-    assert np.abs(ref - truth.positions[:20].mean(0)).max() < 0.5
+    body_i = [truth.index(n) for n in body]
+    assert np.abs(ref[body_i] - truth.positions[:20, body_i].mean(0)).max() < 0.5
+    # key markers: fixed to the piano — the key at rest, a travel of the 10 mm dip
+    assert ms.key_travel_mm == 10.0
+    for k in ms.key_markers:
+        z = truth.marker(k)[:, 2]
+        assert abs(ms.reference[k][2] - z.max()) < 0.5 and z.max() - z.min() <= ms.key_travel_mm + 0.5
     assert ms.speed_limit("R_INDEX_NAIL") > np.nanmax(
         np.linalg.norm(np.gradient(truth.marker("R_INDEX_NAIL"), axis=0), axis=1) * truth.rate)
     path = write_markerset(tmp_path / "hands.toml", ms)
     back = read_markerset(path)
     assert back.names == ms.names and len(back.links) == len(ms.links)
     assert back.clusters == ms.clusters and back.key_markers == ms.key_markers
+    assert back.key_travel_mm == ms.key_travel_mm
 
 
 def test_default_segments():

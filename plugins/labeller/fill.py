@@ -25,6 +25,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
 
 from workbench.model.capture import true_runs
@@ -60,11 +61,11 @@ class _Poses:
 
 
 def _to_local(R, t, x):
-    return np.einsum("fji,fj->fi", R, x - t)
+    return np.matmul((x - t)[:, None, :], R)[:, 0]
 
 
 def _to_world(R, t, loc):
-    return np.einsum("fij,fj->fi", R, loc) + t
+    return np.matmul(R, loc[:, :, None])[:, :, 0] + t
 
 
 def _hermite(p0, v0, p1, v1, n):
@@ -84,32 +85,61 @@ def _link_correct(ma: ModelArrays, m: int, frames: np.ndarray, guess: np.ndarray
     nbs = ma.neighbours(m)
     if not nbs:
         return guess
-    x = guess.copy()
-    Xn = np.stack([pos[frames, o] for o, _ in nbs], axis=1)          # n × k × 3
-    L = np.array([ma.llen[k] for _, k in nbs])
-    tol = np.array([ma.ltol[k] for _, k in nbs])
+    Xn = np.ascontiguousarray(pos[frames][:, [o for o, _ in nbs]])       # n × k × 3
     ok = ~np.isnan(Xn).any(axis=2)
     if not ok.any():
         return guess
-    Xn = np.nan_to_num(Xn)
-    w = ok / tol[None] ** 2
-    sig2 = 9.0   # pull: the guess is trusted to about 3 mm
-    for _ in range(iters):
-        dv = x[:, None] - Xn
-        d = np.linalg.norm(dv, axis=2) + 1e-9
-        r = d - L[None]
-        J = dv / d[:, :, None]                                      # n × k × 3
-        H = np.einsum("fk,fki,fkj->fij", w, J, J) + (pull / sig2) * np.eye(3)[None]
-        g = np.einsum("fk,fk,fki->fi", w, r, J) + (pull / sig2) * (x - guess)
-        step = np.linalg.solve(H, g[:, :, None])[:, :, 0]
-        # a trust region: steps of at most 5 mm, and never farther than `reach` from
-        # the guess (far-reaching links can pull a point to a mirror solution)
-        sn = np.linalg.norm(step, axis=1, keepdims=True)
-        x = x - step * np.minimum(1.0, 5.0 / np.maximum(sn, 1e-12))
-        off = x - guess
-        on = np.linalg.norm(off, axis=1, keepdims=True)
-        x = guess + off * np.minimum(1.0, reach / np.maximum(on, 1e-12))
-    return x
+    L = np.array([ma.llen[k] for _, k in nbs])
+    tol = np.array([ma.ltol[k] for _, k in nbs])
+    return _gauss_newton(np.ascontiguousarray(guess, dtype=float), np.nan_to_num(Xn), ok, L, tol,
+                         float(pull), int(iters), float(reach))
+
+
+@nb.njit(cache=True)
+def _gauss_newton(guess, Xn, ok, L, tol, pull, iters, reach):
+    """Per frame: Gauss–Newton on the link residuals (weights 1/tolerance²) with a pull
+    towards the guess (trusted to about 3 mm); steps of at most 5 mm, and never farther
+    than `reach` from the guess (far-reaching links can pull a point to a mirror
+    solution). Loops, not batched numpy: gaps are many and short."""
+    n, K = Xn.shape[0], Xn.shape[1]
+    out = guess.copy()
+    lam = pull / 9.0
+    H = np.zeros((3, 3))
+    g = np.zeros(3)
+    for f in range(n):
+        x = out[f].copy()
+        for _ in range(iters):
+            for i in range(3):
+                g[i] = lam * (x[i] - guess[f, i])
+                for j in range(3):
+                    H[i, j] = lam if i == j else 0.0
+            for k in range(K):
+                if not ok[f, k]:
+                    continue
+                d0 = x[0] - Xn[f, k, 0]
+                d1 = x[1] - Xn[f, k, 1]
+                d2 = x[2] - Xn[f, k, 2]
+                d = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2) + 1e-9
+                w = 1.0 / (tol[k] * tol[k])
+                r = d - L[k]
+                J = (d0 / d, d1 / d, d2 / d)
+                for i in range(3):
+                    g[i] += w * r * J[i]
+                    for j in range(3):
+                        H[i, j] += w * J[i] * J[j]
+            step = np.linalg.solve(H, g)
+            sn = np.sqrt(step[0] ** 2 + step[1] ** 2 + step[2] ** 2)
+            sc = min(1.0, 5.0 / max(sn, 1e-12))
+            on2 = 0.0
+            for i in range(3):
+                x[i] -= step[i] * sc
+                on2 += (x[i] - guess[f, i]) ** 2
+            on = np.sqrt(on2)
+            if on > reach:
+                for i in range(3):
+                    x[i] = guess[f, i] + (x[i] - guess[f, i]) * reach / on
+        out[f] = x
+    return out
 
 
 def _carry(ma: ModelArrays, m: int, frames: np.ndarray, f0: int, f1: int, loc: np.ndarray, l0: np.ndarray,
@@ -160,12 +190,15 @@ def _carry(ma: ModelArrays, m: int, frames: np.ndarray, f0: int, f1: int, loc: n
     return out, carried
 
 
-def fill_gaps(ma: ModelArrays, pos: np.ndarray, rate: float, params: FillParams | None = None):
+def fill_gaps(ma: ModelArrays, pos: np.ndarray, rate: float, params: FillParams | None = None,
+              inplace: bool = False):
     """Returns (positions, filled mask, fills [{marker, start, end, method}],
-    gaps left [{marker, start, end, why}])."""
+    gaps left [{marker, start, end, why}]). With `inplace` the fills are written into
+    `pos` itself (a caller that no longer needs it saves a copy of a large array)."""
     params = params or FillParams()
-    pos = pos.copy()
     src = pos.copy()            # fills are computed from measured points only
+    if not inplace:
+        pos = pos.copy()
     F, M, _ = pos.shape
     filled = np.zeros((F, M), dtype=bool)
     fills: list[dict] = []

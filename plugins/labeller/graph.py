@@ -13,9 +13,13 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
 
 from workbench.model import MarkerSet
+
+# DESIGN §7: a key dips 10 mm — the travel of a key marker when the model states none
+KEY_DIP_MM = 10.0
 
 
 @dataclass
@@ -34,6 +38,8 @@ class ModelArrays:
     n_parts: int
     reference: np.ndarray   # markers × 3 (NaN where the model has none)
     vmax: np.ndarray        # max speed per marker (mm/s)
+    is_key: np.ndarray      # markers fixed to the piano (the model's key_markers)
+    key_travel_mm: float    # their travel below the reference (the key dip)
 
     @property
     def n(self) -> int:
@@ -72,8 +78,10 @@ def model_arrays(ms: MarkerSet, default_speed: float = 4000.0, complete: bool = 
     part = components(M, la, lb)
     anchor = anchors(M, la, lb, llen, cluster_of)
     vmax = np.array([ms.speed_limit(n, default_speed) for n in names], dtype=float)
+    is_key = np.array([n in set(ms.key_markers) for n in names], dtype=bool)
+    travel = float(getattr(ms, "key_travel_mm", 0.0)) or KEY_DIP_MM
     return ModelArrays(names, la, lb, llen, ltol, ptr, lst, clusters, cluster_of, anchor, part,
-                       int(part.max()) + 1 if M else 0, ms.reference_array(), vmax)
+                       int(part.max()) + 1 if M else 0, ms.reference_array(), vmax, is_key, travel)
 
 
 def reference_links(ref: np.ndarray, la: np.ndarray, lb: np.ndarray, llen: np.ndarray,
@@ -183,25 +191,149 @@ def kabsch(src: np.ndarray, dst: np.ndarray, w: np.ndarray | None = None) -> tup
     return R, cd - R @ cs
 
 
+@nb.njit(cache=True)
+def _jacobi4(N, V):
+    """Eigen-decomposition of a symmetric 4×4 matrix by cyclic Jacobi rotations: N is
+    overwritten with (nearly) its eigenvalues on the diagonal, V with the eigenvectors
+    (columns). A fixed small problem: loops beat a LAPACK call's overhead."""
+    for i in range(4):
+        for j in range(4):
+            V[i, j] = 1.0 if i == j else 0.0
+    for sweep in range(12):
+        off = 0.0
+        scale = 0.0
+        for i in range(4):
+            scale += N[i, i] * N[i, i]
+            for j in range(i + 1, 4):
+                off += N[i, j] * N[i, j]
+        if off <= 1e-22 * max(scale, 1e-300):
+            return
+        for p in range(3):
+            for q in range(p + 1, 4):
+                apq = N[p, q]
+                if abs(apq) < 1e-300:
+                    continue
+                theta = (N[q, q] - N[p, p]) / (2.0 * apq)
+                t = (1.0 if theta >= 0 else -1.0) / (abs(theta) + np.sqrt(theta * theta + 1.0))
+                c = 1.0 / np.sqrt(t * t + 1.0)
+                sn = t * c
+                for k in range(4):
+                    akp = N[k, p]
+                    akq = N[k, q]
+                    N[k, p] = c * akp - sn * akq
+                    N[k, q] = sn * akp + c * akq
+                for k in range(4):
+                    apk = N[p, k]
+                    aqk = N[q, k]
+                    N[p, k] = c * apk - sn * aqk
+                    N[q, k] = sn * apk + c * aqk
+                for k in range(4):
+                    vkp = V[k, p]
+                    vkq = V[k, q]
+                    V[k, p] = c * vkp - sn * vkq
+                    V[k, q] = sn * vkp + c * vkq
+
+
+@nb.njit(cache=True)
+def rigid_fit(src, dst, w):
+    """Weighted rigid fit src → dst (K×3 each, rows with w > 0): Horn's closed form —
+    the rotation is the unit quaternion of the largest eigenvalue of a symmetric 4×4
+    matrix built from the cross-covariance; always a proper rotation, exact for
+    coplanar points. Returns R (3×3), t (3,), ok (≥ 3 points, not collinear)."""
+    R = np.eye(3)
+    t = np.zeros(3)
+    sw = 0.0
+    cs = np.zeros(3)
+    cd = np.zeros(3)
+    n = 0
+    for k in range(src.shape[0]):
+        if w[k] > 0:
+            n += 1
+            sw += w[k]
+            for i in range(3):
+                cs[i] += w[k] * src[k, i]
+                cd[i] += w[k] * dst[k, i]
+    if n < 3:
+        return R, t, False
+    for i in range(3):
+        cs[i] /= sw
+        cd[i] /= sw
+    H = np.zeros((3, 3))
+    for k in range(src.shape[0]):
+        if w[k] > 0:
+            for i in range(3):
+                a = w[k] * (src[k, i] - cs[i])
+                for j in range(3):
+                    H[i, j] += a * (dst[k, j] - cd[j])
+    Sxx, Sxy, Sxz = H[0, 0], H[0, 1], H[0, 2]
+    Syx, Syy, Syz = H[1, 0], H[1, 1], H[1, 2]
+    Szx, Szy, Szz = H[2, 0], H[2, 1], H[2, 2]
+    N = np.empty((4, 4))
+    N[0, 0] = Sxx + Syy + Szz
+    N[0, 1] = Syz - Szy
+    N[0, 2] = Szx - Sxz
+    N[0, 3] = Sxy - Syx
+    N[1, 1] = Sxx - Syy - Szz
+    N[1, 2] = Sxy + Syx
+    N[1, 3] = Szx + Sxz
+    N[2, 2] = -Sxx + Syy - Szz
+    N[2, 3] = Syz + Szy
+    N[3, 3] = -Sxx - Syy + Szz
+    for i in range(4):
+        for j in range(i):
+            N[i, j] = N[j, i]
+    V = np.empty((4, 4))
+    _jacobi4(N, V)
+    b = 0
+    for i in range(1, 4):
+        if N[i, i] > N[b, b]:
+            b = i
+    l2 = -1e300
+    for i in range(4):
+        if i != b and N[i, i] > l2:
+            l2 = N[i, i]
+    # collinear points: the two largest eigenvalues coincide (any turn about the line fits)
+    if N[b, b] - l2 <= 1e-6 * max(abs(N[b, b]), 1e-12):
+        return R, t, False
+    q0, qx, qy, qz = V[0, b], V[1, b], V[2, b], V[3, b]
+    R[0, 0] = q0 * q0 + qx * qx - qy * qy - qz * qz
+    R[0, 1] = 2.0 * (qx * qy - q0 * qz)
+    R[0, 2] = 2.0 * (qx * qz + q0 * qy)
+    R[1, 0] = 2.0 * (qy * qx + q0 * qz)
+    R[1, 1] = q0 * q0 - qx * qx + qy * qy - qz * qz
+    R[1, 2] = 2.0 * (qy * qz - q0 * qx)
+    R[2, 0] = 2.0 * (qz * qx - q0 * qy)
+    R[2, 1] = 2.0 * (qz * qy + q0 * qx)
+    R[2, 2] = q0 * q0 - qx * qx - qy * qy + qz * qz
+    for i in range(3):
+        t[i] = cd[i] - (R[i, 0] * cs[0] + R[i, 1] * cs[1] + R[i, 2] * cs[2])
+    return R, t, True
+
+
+@nb.njit(cache=True)
+def _fit_frames(src, dst, valid, R, t, ok):
+    F = dst.shape[0]
+    K = dst.shape[1]
+    w = np.zeros(K)
+    for f in range(F):
+        for k in range(K):
+            w[k] = 1.0 if valid[f, k] else 0.0
+        Rf, tf, okf = rigid_fit(src[f], dst[f], w)
+        R[f] = Rf
+        t[f] = tf
+        ok[f] = okf
+
+
 def kabsch_batch(src: np.ndarray, dst: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per-frame rigid fits. src: K×3 (a fixed shape) or F×K×3; dst F×K×3; valid F×K.
-    Returns R (F×3×3), t (F×3) and ok (F: at least 3 valid points)."""
+    Returns R (F×3×3), t (F×3) and ok (F: at least 3 valid points, not collinear)."""
     F, K, _ = dst.shape
     if src.ndim == 2:
         src = np.broadcast_to(src, (F, K, 3))
-    w = valid.astype(float)
-    n = w.sum(axis=1)
-    ok = n >= 3
-    wn = w / np.maximum(n, 1)[:, None]
-    s0 = np.nan_to_num(src)
-    d0 = np.nan_to_num(dst)
-    cs = np.einsum("fk,fki->fi", wn, s0)
-    cd = np.einsum("fk,fki->fi", wn, d0)
-    H = np.einsum("fk,fki,fkj->fij", wn, s0 - cs[:, None], d0 - cd[:, None])
-    U, _, Vt = np.linalg.svd(H)
-    det = np.linalg.det(np.einsum("fji,fkj->fik", Vt, U))
-    D = np.tile(np.eye(3), (F, 1, 1))
-    D[:, 2, 2] = np.where(det < 0, -1.0, 1.0)
-    R = np.einsum("fji,fjk,flk->fil", Vt, D, U)
-    t = cd - np.einsum("fij,fj->fi", R, cs)
+    valid = valid & ~np.isnan(dst).any(axis=2) & ~np.isnan(src).any(axis=2)
+    R = np.tile(np.eye(3), (F, 1, 1))
+    t = np.zeros((F, 3))
+    ok = np.zeros(F, dtype=np.bool_)
+    _fit_frames(np.ascontiguousarray(np.nan_to_num(src), dtype=float), np.ascontiguousarray(np.nan_to_num(dst), dtype=float),
+                np.ascontiguousarray(valid), R, t, ok)
     return R, t, ok

@@ -2,7 +2,7 @@
 
 What is learned, and how:
 * **links** — pairs whose distance is stable over the frames. For every pair both
-  present, the robust range of the distance (0.5–99.5 % quantiles) is compared with the
+  present (leaving out frames far outside its 5–95 % range: a system's swaps), the robust range of the distance (0.5–99.5 % quantiles) is compared with the
   distance itself: a pair is linked when the range is small in mm or relative to the
   length; a minimum spanning tree over the relative range adds the best link of any
   marker that would otherwise be left alone; and every marker keeps *local* links to
@@ -18,6 +18,8 @@ What is learned, and how:
   anchor cluster (mean shape for cluster members), placed by that cluster's pose in the
   first frame where the whole cluster is seen.
 * **speed limits** — per marker, 1.5 × the 99.9th percentile speed + 300 mm/s.
+* **key markers** (`KEY_<midi>`) — fixed to the piano: no cluster; the reference is the
+  key at rest (the top of its travel), and `key_travel_mm` the keyboard's dip (10 mm).
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ from scipy.sparse.csgraph import minimum_spanning_tree
 from workbench.errors import InputError
 from workbench.model import Capture, Link, Marker, MarkerSet
 
-from .graph import anchors, kabsch, kabsch_batch
+from .graph import KEY_DIP_MM, anchors, kabsch, kabsch_batch
 
 MAX_FRAMES = 6000
 
@@ -74,13 +76,16 @@ def learn_model(cap: Capture, frames: tuple[int, int] | None = None, link_mm: fl
     for k0 in range(0, len(iu), 256):
         ii, jj = iu[k0:k0 + 256], ju[k0:k0 + 256]
         d = np.linalg.norm(Q[:, ii] - Q[:, jj], axis=2)
-        ok = ~np.isnan(d)
-        count[k0:k0 + 256] = ok.sum(axis=0)
         with np.errstate(all="ignore"):
+            # frames far outside the pair's usual range are the system's swaps and
+            # strays, not the pair's motion: left out of its statistics
+            q05, mid, q95 = np.nanquantile(d, [0.05, 0.5, 0.95], axis=0)
+            d[np.abs(d - mid) > 1.5 * (q95 - q05) + 2.0] = np.nan
             lo, mid, hi = np.nanquantile(d, [0.005, 0.5, 0.995], axis=0)
             med[k0:k0 + 256] = mid
             rng_[k0:k0 + 256] = hi - lo
             std[k0:k0 + 256] = np.nanstd(d, axis=0)
+        count[k0:k0 + 256] = (~np.isnan(d)).sum(axis=0)
     enough = count >= max(10, 0.2 * Q.shape[0])
     rel = np.where(enough & (med > 0), rng_ / np.maximum(med, 1e-9), np.inf)
     stable = enough & (((rng_ <= link_mm) & (rel <= 0.3)) | ((rel <= link_rel) & (rng_ <= 3 * link_mm)))
@@ -106,6 +111,10 @@ def learn_model(cap: Capture, frames: tuple[int, int] | None = None, link_mm: fl
     # rigid clusters: noise-corrected distance spread
     var_true = std ** 2 - (noise[iu] ** 2 + noise[ju] ** 2)
     rigid = enough & (np.sqrt(np.maximum(var_true, 0.0)) <= rigid_std_mm) & (med < 400.0)
+    is_key = np.array([n.upper().startswith("KEY_") for n in names], dtype=bool)
+    # keys are fixed to the piano, not a rigid body: two keys never pressed together
+    # keep their distance, yet each moves alone
+    rigid &= ~(is_key[iu] | is_key[ju])
     R = np.zeros((M, M), dtype=bool)
     R[iu[rigid], ju[rigid]] = True
     R |= R.T
@@ -129,8 +138,18 @@ def learn_model(cap: Capture, frames: tuple[int, int] | None = None, link_mm: fl
     markers = [Marker(n, f"cluster{cluster_of[i]}" if cluster_of[i] >= 0 else "") for i, n in enumerate(names)]
     ref = {names[i]: reference[i] for i in range(M) if np.all(np.isfinite(reference[i]))}
     key_markers = [n for n in names if n.upper().startswith("KEY_")]
-    return MarkerSet(markers, links, ref, [[names[i] for i in c] for c in clusters], speeds,
-                     key_markers, name or "learned")
+    for i in np.flatnonzero(is_key):
+        # a key marker's reference is its key at rest: the top of its travel
+        z = P[pres[:, i], i]
+        rest = z[z[:, 2] >= np.quantile(z[:, 2], 0.99) - 1.0]
+        ref[names[i]] = np.median(rest, axis=0)
+    ms = MarkerSet(markers, links, ref, [[names[i] for i in c] for c in clusters], speeds,
+                   key_markers, name or "learned")
+    if key_markers:
+        # the key dip is the keyboard's (DESIGN §7), not learned: a system capture's
+        # swaps and strays make a key marker's range of heights look twice as deep
+        ms.key_travel_mm = KEY_DIP_MM
+    return ms
 
 
 def _cliques(R: np.ndarray) -> list[list[int]]:

@@ -11,6 +11,8 @@ point's cost a little) and returns the labelled capture with model names, a repo
 
 from __future__ import annotations
 
+import gc
+import threading
 import time
 from dataclasses import dataclass, field
 
@@ -25,7 +27,7 @@ from workbench.stages import Problem
 from .fill import FillParams, fill_gaps
 from .graph import ModelArrays, model_arrays
 from .init import identify, recover_clusters
-from .segments import SegmentParams, relabel_segments
+from .segments import SegmentParams, _used, relabel_segments
 from .swaps import repair_swaps
 from .track import TrackParams, compact_points, track
 
@@ -39,6 +41,9 @@ class LabelParams:
     segments: SegmentParams = field(default_factory=SegmentParams)
     init_search_s: float = 5.0      # how far into the capture to look for a good first frame
     relabel: bool = True            # relabel whole segments after tracking (segments.py)
+    # a backward tracking pass too, for markers the forward pass re-acquired late
+    # (measured: +0.05 % on the sample sessions, +2 % on the walking full body)
+    both_ways: bool = True
     snap_mm: float = 4.0            # a filled point this near a point no marker took takes it
     repair: bool = True
 
@@ -101,40 +106,85 @@ def _first_frame(ma: ModelArrays, pts, npts, rate: float, search_s: float) -> tu
     return best[1], best[2]
 
 
-def _run_track(ma, pts, npts, hint, rate, f0, slot0, tp, progress, both_ways=True):
+def _last_frame(ma: ModelArrays, pts, npts, rate: float, search_s: float) -> tuple[int, np.ndarray]:
+    """`_first_frame` from the capture's end: (frame, slots) to start a backward pass."""
+    F = len(npts)
+    f, slot = _first_frame(ma, pts[::-1], npts[::-1], rate, search_s)
+    return F - 1 - f, slot
+
+
+def _run_track(ma, pts, npts, hint, rate, f0, slot0, tp, progress, both_ways=True, search_s=5.0):
     def recover(f, known, lost, free):
         return recover_clusters(ma, pts[f, : npts[f]], known, lost, free)
 
+    F = len(npts)
+    back = None
+    worker = None
+    if both_ways and F > 2:
+        # a backward pass on a second thread while the forward pass runs (the kernel
+        # releases the GIL): it finds markers the forward pass re-acquired late; its
+        # labels fill in where the forward pass has none and the point is free. It
+        # starts from the best identified frame of the last `search_s` (measured: a
+        # start that knows too few markers adds nothing); the frames after that one get
+        # a pass of their own once the forward pass is done, from its labels at the end
+        f1, slot1 = _last_frame(ma, pts, npts, rate, search_s)
+        if (slot1 >= 0).sum() >= min(3, ma.n):
+            n1 = f1 + 1
+            rp, rn, rh = pts[f1::-1].copy(), npts[f1::-1].copy(), hint[f1::-1].copy()
+            out: dict = {}
+
+            def run_back() -> None:
+                out["r"] = track(ma, rp, rn, rh, rate, 0, slot1, tp, None,
+                                 lambda f, known, lost, free: recover_clusters(
+                                     ma, rp[f, : rn[f]], known, lost, free))
+
+            worker = threading.Thread(target=run_back, daemon=True)
+            worker.start()
     fwd = track(ma, pts, npts, hint, rate, f0, slot0, tp, progress, recover)
     if f0 > 0:
         rev = track(ma, pts[f0::-1].copy(), npts[f0::-1].copy(), hint[f0::-1].copy(), rate, 0, slot0, tp,
                     None, None)
         fwd.slot[:f0] = rev.slot[::-1][:f0]
-        fwd.pos[:f0] = rev.pos[::-1][:f0]
-    if both_ways and len(npts) > 2:
-        # a backward pass from the last frame finds markers the forward pass re-acquired
-        # late; its labels fill in where the forward pass has none and the point is free
-        F = len(npts)
-        last = fwd.slot[F - 1].copy()
-        back = track(ma, pts[::-1].copy(), npts[::-1].copy(), hint[::-1].copy(), rate, 0, last, tp,
-                     None, lambda f, known, lost, free: recover_clusters(
-                         ma, pts[F - 1 - f, : npts[F - 1 - f]], known, lost, free))
-        bslot = back.slot[::-1]
-        take = (fwd.slot < 0) & (bslot >= 0)
-        if take.any():
-            S = pts.shape[1]
-            used = np.zeros((F, S + 1), dtype=bool)
-            rows = np.repeat(np.arange(F)[:, None], ma.n, axis=1)
-            used[rows[fwd.slot >= 0], fwd.slot[fwd.slot >= 0]] = True
-            take &= ~used[rows, np.where(bslot >= 0, bslot, S)]
-            fwd.slot[take] = bslot[take]
-            fwd.pos[take] = back.pos[::-1][take]
+    if worker is not None:
+        worker.join()
+        back = out.get("r")
+    if back is not None:
+        _merge(fwd.slot[:n1], back.slot[::-1], pts.shape[1])
+        if n1 < F - 1:
+            tail = slice(F - 1, n1 - 1, -1)
+            bt = track(ma, pts[tail].copy(), npts[tail].copy(), hint[tail].copy(), rate, 0,
+                       fwd.slot[F - 1].copy(), tp, None, None)
+            _merge(fwd.slot[n1:], bt.slot[::-1], pts.shape[1])
     return fwd
+
+
+def _merge(fs: np.ndarray, bslot: np.ndarray, S: int) -> None:
+    """Backward labels into the forward ones (in place): where the forward pass has none
+    and the point is free. (Slots index the same compacted points both ways.)"""
+    take = (fs < 0) & (bslot >= 0)
+    if take.any():
+        used = _used(fs, S + 1)        # (column S: no point, never used)
+        take &= ~np.take_along_axis(used, np.where(bslot >= 0, bslot, S), axis=1)
+        fs[take] = bslot[take]
 
 
 def label_capture(cap: Capture, ms: MarkerSet, params: LabelParams | None = None, progress=None,
                   path: str | None = None, model_path: str | None = None) -> LabelOutcome:
     """Label and repair a capture with a marker-set model (see module docstring)."""
+    # the cyclic garbage collector is off while labelling: the work makes many short-
+    # lived arrays and no reference cycles, and each collection walks every object of
+    # the process (measured: about 15 % of the labelling time)
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        return _label(cap, ms, params, progress, path, model_path)
+    finally:
+        if was:
+            gc.enable()
+
+
+def _label(cap: Capture, ms: MarkerSet, params: LabelParams | None, progress, path: str | None,
+           model_path: str | None) -> LabelOutcome:
     params = params or LabelParams()
     t0 = time.perf_counter()
     hint_ids = check_inputs(cap, ms, path, model_path)
@@ -147,11 +197,13 @@ def label_capture(cap: Capture, ms: MarkerSet, params: LabelParams | None = None
                          "no model marker could be identified in the capture's first frames: "
                          "does the model belong to this capture?")
     sub = (lambda fr, msg="": progress(0.05 + 0.8 * fr, msg)) if progress else None
-    tr = _run_track(ma, pts, npts, hint, rate, f0, slot0, params.track, sub)
+    tr = _run_track(ma, pts, npts, hint, rate, f0, slot0, params.track, sub, params.both_ways,
+                    params.init_search_s)
     t_track = time.perf_counter() - t0
-    pos, slot_c, moves = tr.pos, tr.slot, []
     if params.relabel:
         pos, slot_c, moves = relabel_segments(ma, pts, npts, tr.slot, params.segments)
+    else:
+        pos, slot_c, moves = tr.pos, tr.slot, []
     t_relabel = time.perf_counter() - t0 - t_track
     # columns of the input capture, for the report and tests
     slot_in = np.where(slot_c >= 0, np.take_along_axis(order, np.maximum(slot_c, 0), axis=1), -1)
@@ -163,8 +215,21 @@ def label_capture(cap: Capture, ms: MarkerSet, params: LabelParams | None = None
             for s in swaps:
                 a, b, f1, f2 = s["a_i"], s["b_i"], s["start"], s["end"] + 1
                 slot_in[f1:f2, [a, b]] = slot_in[f1:f2, [b, a]]
+    if ma.is_key.any():
+        off = _off_key(ma, pos, params.track.key_travel_mm or ma.key_travel_mm, params.track.key_slack_mm)
+        pos[off] = np.nan        # a key marker is only ever on its key
+        slot_in[off] = -1
     measured = ~np.isnan(pos).any(axis=2)
-    filled_pos, filled, fills, gaps = fill_gaps(ma, pos, rate, params.fill)
+    filled_pos, filled, fills, gaps = fill_gaps(ma, pos, rate, params.fill, inplace=True)
+    if ma.is_key.any():
+        # a filled key marker stays on its key's line of travel
+        k = np.flatnonzero(ma.is_key)
+        travel = params.track.key_travel_mm or ma.key_travel_mm
+        ref = ma.reference[k]
+        fk = filled_pos[:, k]
+        fk[:, :, :2] = np.where(np.isnan(fk[:, :, :2]), np.nan, ref[None, :, :2])
+        fk[:, :, 2] = np.clip(fk[:, :, 2], ref[None, :, 2] - travel, ref[None, :, 2])
+        filled_pos[:, k] = fk
     if params.snap_mm > 0 and filled.any():
         filled_pos, filled, slot_in, fills = snap_fills(cap.positions, filled_pos, filled, slot_in, fills,
                                                         ma.names, params.snap_mm)
@@ -184,6 +249,21 @@ def label_capture(cap: Capture, ms: MarkerSet, params: LabelParams | None = None
     report["links_from_reference"] = int(len(ma.la) - len(ms.links))
     report["relabel_s"] = float(t_relabel)
     return LabelOutcome(out, report, problems, slot_in, ma)
+
+
+def _off_key(ma: ModelArrays, pos: np.ndarray, travel: float, slack: float) -> np.ndarray:
+    """frames × markers: key markers labelled with a point off their key's line of travel
+    (the segment pass or a swap repair can move a point there; the tracker cannot)."""
+    out = np.zeros(pos.shape[:2], dtype=bool)
+    k = np.flatnonzero(ma.is_key & ~np.isnan(ma.reference).any(axis=1))
+    if len(k) == 0:
+        return out
+    d = pos[:, k] - ma.reference[k][None]
+    with np.errstate(invalid="ignore"):
+        bad = ((np.abs(d[:, :, 0]) > slack) | (np.abs(d[:, :, 1]) > slack)
+               | (d[:, :, 2] > slack) | (d[:, :, 2] < -travel - slack))
+    out[:, k] = bad & ~np.isnan(d[:, :, 0])
+    return out
 
 
 def snap_fills(positions: np.ndarray, pos: np.ndarray, filled: np.ndarray, slot_in: np.ndarray,

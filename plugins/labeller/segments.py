@@ -404,10 +404,59 @@ def _push(cand, n, g, a, b, s, e):
 
 
 @nb.njit(cache=True)
-def _candidates(pos, M, nbr, li, lf, adj_ptr, adj_link, pose, pm, pa, lw, prm, active, fresh, Ssc, nl, bad, cum):
-    """Every candidate move involving an `active` marker that gains: rows (gain, a, b,
-    s, e). Ssc/bad (per-marker scores) are recomputed when `fresh`, else kept up to
-    date by `_apply`."""
+def _any_touch(ptr, rs, re, a, wcum):
+    for r in range(ptr[a], ptr[a + 1]):
+        if wcum[re[r] + 1] > wcum[rs[r]]:
+            return True
+    return False
+
+
+@nb.njit(cache=True)
+def _segment_moves(pos, a, b, cum, ptr, rs, re, M, jump_cost, min_gain, cand, n, wcum):
+    """Exchanges of a with b over each segment of a (that touches the window), its
+    union with an overlapping segment of b, or the best stretch inside it (cum: the
+    pair's cumulated gains)."""
+    for r in range(ptr[a], ptr[a + 1]):
+        s, e = rs[r], re[r]
+        if wcum[e + 1] == wcum[s]:
+            continue
+        best = cum[e + 1] - cum[s] + _cdelta(pos, a, b, s, e, M, jump_cost)
+        bs, be = s, e
+        for r2 in range(ptr[b], ptr[b + 1]):
+            if rs[r2] > e:
+                break
+            if re[r2] < s:
+                continue
+            s2 = min(s, rs[r2])
+            e2 = max(e, re[r2])
+            if s2 == s and e2 == e:
+                continue
+            d = cum[e2 + 1] - cum[s2] + _cdelta(pos, a, b, s2, e2, M, jump_cost)
+            if d > best:
+                best = d
+                bs, be = s2, e2
+        # the best stretch inside the segment: an exchange the tracker made
+        # mid-segment (two markers passing close) is undone from where it began
+        ks, ke = _best_stretch(cum, s, e)
+        if ks >= 0 and not (ks == s and ke == e):
+            d = cum[ke + 1] - cum[ks] + _cdelta(pos, a, b, ks, ke, M, jump_cost)
+            if d > best:
+                best = d
+                bs, be = ks, ke
+        if best > min_gain:
+            cand, n = _push(cand, n, best, a, b, bs, be)
+    return cand, n
+
+
+@nb.njit(cache=True)
+def _candidates(pos, M, pairs, li, lf, adj_ptr, adj_link, pose, pm, pa, lw, prm, active, moved, wcum, fresh,
+                Ssc, nl, bad, cum):
+    """Every candidate move that gains — marker ↔ marker for pairs with a `moved`
+    marker, the others for `active` markers — over segments that touch the frames
+    flagged in the window (`wcum`: its running count; after the first pass, the frames
+    near the moves just applied: elsewhere nothing changed): rows (gain, a, b, s, e).
+    Ssc/bad (per-marker scores) are recomputed when `fresh`, else kept up to date by
+    `_apply`."""
     min_gain, min_lane, jump_cost, drop_mean = prm[0], prm[1], prm[2], prm[3]
     C, F = pos.shape[0], pos.shape[1]
     ptr, rs, re = _runs_csr(pos)
@@ -415,42 +464,21 @@ def _candidates(pos, M, nbr, li, lf, adj_ptr, adj_link, pose, pm, pa, lw, prm, a
     n = np.int64(0)   # not a literal 0: one specialisation of _push
     if fresh:
         _marker_scores(pos, M, li, lf, adj_ptr, adj_link, pose, pm, pa, lw, Ssc, nl, bad)
-    # 1. marker ↔ marker over a segment of a, or its union with an overlapping one of b
-    for a in range(M):
-        if ptr[a + 1] == ptr[a]:
+    # 1. marker ↔ marker over a segment of a, or its union with an overlapping one of b;
+    # the per-frame gains of a pair are the same both ways: computed once per pair
+    for k in range(pairs.shape[0]):
+        a, b, way = pairs[k, 0], pairs[k, 1], pairs[k, 2]
+        if not (moved[a] or moved[b]):
             continue
-        for j in range(nbr.shape[1]):
-            b = nbr[a, j]
-            if b < 0 or not (active[a] or active[b]):
-                continue
-            _pair_gains(pos, a, b, Ssc, bad, M, li, lf, adj_ptr, adj_link, pose, pm, pa, lw, cum)
-            for r in range(ptr[a], ptr[a + 1]):
-                s, e = rs[r], re[r]
-                best = cum[e + 1] - cum[s] + _cdelta(pos, a, b, s, e, M, jump_cost)
-                bs, be = s, e
-                for r2 in range(ptr[b], ptr[b + 1]):
-                    if rs[r2] > e:
-                        break
-                    if re[r2] < s:
-                        continue
-                    s2 = min(s, rs[r2])
-                    e2 = max(e, re[r2])
-                    if s2 == s and e2 == e:
-                        continue
-                    d = cum[e2 + 1] - cum[s2] + _cdelta(pos, a, b, s2, e2, M, jump_cost)
-                    if d > best:
-                        best = d
-                        bs, be = s2, e2
-                # the best stretch inside the segment: an exchange the tracker made
-                # mid-segment (two markers passing close) is undone from where it began
-                ks, ke = _best_stretch(cum, s, e)
-                if ks >= 0 and not (ks == s and ke == e):
-                    d = cum[ke + 1] - cum[ks] + _cdelta(pos, a, b, ks, ke, M, jump_cost)
-                    if d > best:
-                        best = d
-                        bs, be = ks, ke
-                if best > min_gain:
-                    cand, n = _push(cand, n, best, a, b, bs, be)
+        ta = (way & 1) != 0 and _any_touch(ptr, rs, re, a, wcum)
+        tb = (way & 2) != 0 and _any_touch(ptr, rs, re, b, wcum)
+        if not (ta or tb):
+            continue
+        _pair_gains(pos, a, b, Ssc, bad, M, li, lf, adj_ptr, adj_link, pose, pm, pa, lw, cum)
+        if ta:
+            cand, n = _segment_moves(pos, a, b, cum, ptr, rs, re, M, jump_cost, min_gain, cand, n, wcum)
+        if tb:
+            cand, n = _segment_moves(pos, b, a, cum, ptr, rs, re, M, jump_cost, min_gain, cand, n, wcum)
     # 2. a marker's segment dropped (its points become left-overs): it loses its score
     for a in range(M):
         if not active[a]:
@@ -460,6 +488,8 @@ def _candidates(pos, M, nbr, li, lf, adj_ptr, adj_link, pose, pm, pa, lw, prm, a
             cum[f + 1] = cum[f] + Ssc[a, f]
         for r in range(ptr[a], ptr[a + 1]):
             s, e = rs[r], re[r]
+            if wcum[e + 1] == wcum[s]:
+                continue
             if cum[e + 1] - cum[s] > -max(min_lane, drop_mean * (e - s + 1)):
                 continue
             g = _empty_lane(pos, M, s, e)
@@ -472,6 +502,8 @@ def _candidates(pos, M, nbr, li, lf, adj_ptr, adj_link, pose, pm, pa, lw, prm, a
     for c in range(M, C):
         for r in range(ptr[c], ptr[c + 1]):
             s, e = rs[r], re[r]
+            if wcum[e + 1] == wcum[s]:
+                continue
             mid = (s + e) // 2
             for m in range(M):
                 if not active[m]:
@@ -612,6 +644,32 @@ def _tracklets(pts, npts, used, gate):
     return lane
 
 
+@nb.njit(cache=True)
+def _used(slot, S):
+    """frames × slots: True where a marker holds the point."""
+    F, M = slot.shape
+    out = np.zeros((F, S), dtype=np.bool_)
+    for f in range(F):
+        for m in range(M):
+            if slot[f, m] >= 0:
+                out[f, slot[f, m]] = True
+    return out
+
+
+@nb.njit(cache=True)
+def _gather_columns(pts, sl):
+    """columns × frames × 3 positions of the slots `sl` (frames × columns, -1: NaN),
+    written straight in that layout (no frames-first copy to transpose)."""
+    F, C = sl.shape
+    out = np.empty((C, F, 3))
+    for c in range(C):
+        for f in range(F):
+            p = sl[f, c]
+            for i in range(3):
+                out[c, f, i] = pts[f, p, i] if p >= 0 else np.nan
+    return out
+
+
 def _neighbour_table(ma: ModelArrays, k: int, near_mm: float) -> np.ndarray:
     ref = ma.reference
     M = ma.n
@@ -625,6 +683,21 @@ def _neighbour_table(ma: ModelArrays, k: int, near_mm: float) -> np.ndarray:
         cand = [int(j) for j in np.argsort(d)[:k] if d[j] <= near_mm]
         out[m, :len(cand)] = cand
     return out
+
+
+def _pair_table(nbr: np.ndarray) -> np.ndarray:
+    """Unordered marker pairs (a < b) of the neighbour table with which way(s) they are
+    tried: bit 1 — a's segments with partner b, bit 2 — b's with partner a."""
+    ways: dict[tuple[int, int], int] = {}
+    for a in range(nbr.shape[0]):
+        for b in nbr[a]:
+            if b < 0:
+                continue
+            key = (min(a, int(b)), max(a, int(b)))
+            ways[key] = ways.get(key, 0) | (1 if a == key[0] else 2)
+    if not ways:
+        return np.zeros((0, 3), dtype=np.int64)
+    return np.array([(a, b, w) for (a, b), w in sorted(ways.items())], dtype=np.int64)
 
 
 def _cluster_poses(ma: ModelArrays, P: np.ndarray):
@@ -643,31 +716,41 @@ def _cluster_poses(ma: ModelArrays, P: np.ndarray):
     return Rp, tp, okp
 
 
-def _places(ma: ModelArrays, P: np.ndarray, poses, params: SegmentParams):
+def _places(ma: ModelArrays, P: np.ndarray, poses, params: SegmentParams, only: np.ndarray | None = None,
+            prev=None):
     """The place model: each marker's robust mean and inverse covariance of its place in
     its anchor cluster's frame (poses from `_cluster_poses`), from the labels `P`
     (the reference pose's place where the labels' centre is far from it). Local
-    coordinates are the reference pose's: a cluster's pose maps its reference on it."""
+    coordinates are the reference pose's: a cluster's pose maps its reference on it.
+    With `prev` (an earlier result) only the markers flagged in `only` are learned
+    afresh (a marker's place depends on its own labels alone: the others' are the same)."""
     Rp, tp, okp = poses
     M = P.shape[0]
     mu = np.zeros((M, 3))
     Sinv = np.tile(np.eye(3), (M, 1, 1))
     has = np.zeros(M, dtype=bool)
+    if prev is not None:
+        mu = prev[1][:, :3].copy()
+        Sinv = prev[1][:, 3:].reshape(M, 3, 3).copy()
+        has = prev[2] >= 0
     floor = params.place_floor_mm ** 2
     for m in range(M):
+        if only is not None and not only[m]:
+            continue
+        has[m] = False
         a = int(ma.anchor[m])
         if a < 0 or not ma.clusters:
             continue
         sel = okp[a] & ~np.isnan(P[m, :, 0])
         if sel.sum() < 50:
             continue
-        fr = np.flatnonzero(sel)[:: max(1, int(sel.sum()) // 4000)]
-        u = np.einsum("fji,fj->fi", Rp[a, fr], P[m, fr] - tp[a, fr])
+        fr = np.flatnonzero(sel)[:: max(1, int(sel.sum()) // 2000)]
+        u = np.matmul((P[m, fr] - tp[a, fr])[:, None, :], Rp[a, fr])[:, 0]
         c = np.median(u, axis=0)
         cov = np.diag(np.maximum((1.4826 * np.median(np.abs(u - c), axis=0)) ** 2, floor))
         for _ in range(3):
             d = u - c
-            d2 = np.einsum("fi,ij,fj->f", d, np.linalg.inv(cov), d)
+            d2 = ((d @ np.linalg.inv(cov)) * d).sum(axis=1)
             inl = d2 <= 11.3
             if inl.sum() < 20:
                 break
@@ -685,12 +768,16 @@ def _places(ma: ModelArrays, P: np.ndarray, poses, params: SegmentParams):
         Sinv[m] = Si
         has[m] = True
     lw = np.array([params.place_weight, params.place_d2])
-    C, F = Rp.shape[0], Rp.shape[1]
-    pose = np.concatenate([Rp.reshape(C, F, 9), tp], axis=2)
-    pose[~okp] = np.nan
+    if prev is not None:
+        pose = prev[0]
+    else:
+        C, F = Rp.shape[0], Rp.shape[1]
+        pose = np.concatenate([Rp.reshape(C, F, 9), tp], axis=2)
+        pose[~okp] = np.nan
+        pose = np.ascontiguousarray(pose)
     pm = np.concatenate([mu, Sinv.reshape(M, 9)], axis=1)
     pa = np.where(has, ma.anchor, -1).astype(np.int64)
-    return np.ascontiguousarray(pose), np.ascontiguousarray(pm), pa, lw
+    return pose, np.ascontiguousarray(pm), pa, lw
 
 
 def relabel_segments(ma: ModelArrays, pts: np.ndarray, npts: np.ndarray, slot: np.ndarray,
@@ -701,9 +788,7 @@ def relabel_segments(ma: ModelArrays, pts: np.ndarray, npts: np.ndarray, slot: n
     params = params or SegmentParams()
     F, M = slot.shape
     S = pts.shape[1]
-    used = np.zeros((F, max(S, 1)), dtype=bool)
-    rows = np.repeat(np.arange(F)[:, None], M, axis=1)
-    used[rows[slot >= 0], slot[slot >= 0]] = True
+    used = _used(slot, max(S, 1))
     lanes = _tracklets(pts, npts, used, float(params.tracklet_gate_mm))
     keep = (lanes >= 0).any(axis=0)
     lanes = lanes[:, keep]
@@ -712,12 +797,8 @@ def relabel_segments(ma: ModelArrays, pts: np.ndarray, npts: np.ndarray, slot: n
     sl = np.full((F, M + G), -1, dtype=np.int64)
     sl[:, :M] = slot
     sl[:, M:M + lanes.shape[1]] = lanes
-    pos = np.full((F, M + G, 3), np.nan)
-    okp = sl >= 0
-    rr = np.repeat(np.arange(F)[:, None], M + G, axis=1)
-    pos[okp] = pts[rr[okp], sl[okp]]
-    pos = np.ascontiguousarray(pos.transpose(1, 0, 2))   # columns × frames × 3: frame loops on contiguous memory
-    nbr = _neighbour_table(ma, params.neighbours, params.near_mm)
+    pos = _gather_columns(pts, sl)   # columns × frames × 3: frame loops on contiguous memory
+    pairs = _pair_table(_neighbour_table(ma, params.neighbours, params.near_mm))
     lk = (np.ascontiguousarray(np.stack([ma.la, ma.lb], axis=1).astype(np.int64)),
           np.ascontiguousarray(np.stack([ma.llen, ma.ltol], axis=1).astype(float)), ma.adj_ptr, ma.adj_link)
     prm = np.array([params.min_gain, params.min_gain_lane, params.jump_cost, params.drop_mean])
@@ -727,23 +808,34 @@ def relabel_segments(ma: ModelArrays, pts: np.ndarray, npts: np.ndarray, slot: n
     work = (np.zeros((M, F)), np.zeros((M, F), dtype=np.int64), np.zeros((M, F), dtype=np.bool_),
             np.zeros(F + 1))
     active = np.ones(M, dtype=bool)
+    moved_m = np.ones(M, dtype=bool)
+    wcum = np.arange(F + 1, dtype=np.int64)        # first pass: every frame
     for it in range(params.passes):
-        cand = _candidates(pos, M, nbr, *lk, *lc, prm, active, it <= 1, *work)
+        cand = _candidates(pos, M, pairs, *lk, *lc, prm, active, moved_m, wcum, it == 0, *work)
         done = _apply(pos, sl, M, cand, np.argsort(-cand[:, 0], kind="stable"), *lk, *lc, prm, work[0], work[2])
         for a, b, s, e in done:
             moves.append({"a": ma.names[a] if a < M else None, "b": ma.names[b] if b < M else None,
                           "start": int(s), "end": int(e)})
         if len(done) == 0:
             break
+        # next pass: the markers moved and their linked ones (nothing changed for the
+        # others); after the first, the places of the moved re-learned from the better labels
+        active[:] = False
+        moved = np.unique(done[:, :2])
+        moved = moved[moved < M]
+        active[moved] = True
+        # the next pass looks only near the moves (with their continuity reach) and
+        # exchanges markers only in pairs with a moved one: nothing else changed
+        moved_m = active.copy()
+        win = np.zeros(F, dtype=np.int64)
+        for _, _, s, e in done:
+            win[max(s - 13, 0):min(e + 14, F)] = 1
+        wcum = np.concatenate([[0], np.cumsum(win)]).astype(np.int64)
         if it == 0:
-            lc = _places(ma, pos[:M], poses, params)   # re-learned from the better labels
-        else:
-            # next pass: the markers moved and their linked ones
-            active[:] = False
-            moved = np.unique(done[:, :2])
-            moved = moved[moved < M]
-            active[moved] = True
-            for m in moved:
-                for o, _ in ma.neighbours(int(m)):
-                    active[o] = True
+            lc = _places(ma, pos[:M], poses, params, only=active.copy(), prev=lc)
+            for m in moved:   # their scores with their new places (the rest are up to date)
+                _rescore(pos, int(m), 0, F - 1, M, *lk, *lc, work[0], work[2])
+        for m in moved:
+            for o, _ in ma.neighbours(int(m)):
+                active[o] = True
     return np.ascontiguousarray(pos[:M].transpose(1, 0, 2)), np.ascontiguousarray(sl[:, :M]), moves

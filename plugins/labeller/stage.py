@@ -27,7 +27,7 @@ class LabellerParams:
     grow_mm_per_frame: Annotated[float, Param("growth of the radius while a marker is missing",
                                               unit="mm/frame", min=0.0, max=10.0)] = 0.6
     reacquire_mm: Annotated[float, Param("largest radius for a marker coming back after a long gap",
-                                         unit="mm", min=5.0, max=500.0)] = 35.0
+                                         unit="mm", min=5.0, max=500.0)] = 60.0
     link_tolerance_scale: Annotated[float, Param("hard link gate for returning markers, in link tolerances",
                                                  min=0.5, max=10.0)] = 1.6
     link_weight: Annotated[float, Param("weight of link consistency in the assignment cost",

@@ -48,6 +48,28 @@ def _marker_bad(viol, la, lb, M):
     return out
 
 
+@nb.njit(cache=True)
+def _spikes(pos, thr):
+    """frames × markers: an acceleration (second difference) above the marker's `thr`,
+    or the first frame after a gap — in one pass, no frame-sized temporaries."""
+    F, M = pos.shape[0], pos.shape[1]
+    out = np.zeros((F, M), dtype=np.bool_)
+    for f in range(1, F):
+        for m in range(M):
+            now = not np.isnan(pos[f, m, 0])
+            if now and np.isnan(pos[f - 1, m, 0]):
+                out[f, m] = True
+                continue
+            if f >= 2 and now:
+                a2 = 0.0
+                for i in range(3):
+                    a = pos[f, m, i] - 2.0 * pos[f - 1, m, i] + pos[f - 2, m, i]
+                    a2 += a * a
+                if a2 > thr[m] * thr[m]:      # False where NaN
+                    out[f, m] = True
+    return out
+
+
 def link_violations(ma: ModelArrays, pos: np.ndarray, scale: float = 2.5) -> np.ndarray:
     """frames × links: True where a link's length is off by more than scale × tolerance."""
     return _violations(np.ascontiguousarray(pos), ma.la, ma.lb, ma.llen, ma.ltol, float(scale))
@@ -84,14 +106,8 @@ def repair_swaps(ma: ModelArrays, pos: np.ndarray, rate: float, max_len_s: float
         viol = link_violations(ma, pos, scale)
         bad = _marker_bad(viol, ma.la, ma.lb, M)
         # a swap makes both markers jump: keep runs with an acceleration spike at an end
-        acc = np.zeros((F, M))
-        acc[2:] = np.linalg.norm(pos[2:] - 2 * pos[1:-1] + pos[:-2], axis=2)
-        spike = np.nan_to_num(acc, nan=0.0) > np.maximum(6.0, 0.35 * ma.vmax / rate)[None]
-        after_gap = np.zeros((F, M), dtype=bool)
-        nan = np.isnan(pos).any(axis=2)
-        after_gap[1:] = nan[:-1] & ~nan[1:]
-        spike |= after_gap
-        cs = np.concatenate([np.zeros((1, M), int), np.cumsum(spike, axis=0)])
+        spike = _spikes(pos, np.maximum(6.0, 0.35 * ma.vmax / rate))
+        cs = np.concatenate([np.zeros((1, M), np.int64), np.cumsum(spike, axis=0)])
 
         def spiky(m, a, b):
             return cs[min(b, F - 1) + 1, m] - cs[max(a, 0), m] > 0

@@ -5,6 +5,7 @@ name = "hands"
 key_markers = ["key_60", …]            # optional
 [limits]
 max_speed_mm_s = 3000.0                # all markers
+key_travel_mm = 10.0                   # optional: key markers sink at most this (the key dip)
 [limits.marker_max_speed_mm_s]         # optional, per marker
 R_IDX_NAIL = 4000.0
 [[marker]]
@@ -83,6 +84,9 @@ def read_markerset(path: str | Path) -> MarkerSet:
         for k, v in speeds.items():
             if not (np.isfinite(v) and v > 0):
                 raise InputError(path, f"speed limit of {k} ({v}) is not positive")
+        travel = float(limits.get("key_travel_mm", 0.0))
+        if not (np.isfinite(travel) and travel >= 0):
+            raise InputError(path, f"key_travel_mm {travel} is negative")
     except KeyError as exc:
         raise InputError(path, f"malformed model (missing key {exc})") from None
     except (TypeError, ValueError, AttributeError) as exc:
@@ -91,7 +95,7 @@ def read_markerset(path: str | Path) -> MarkerSet:
     if not isinstance(keys, list):
         raise InputError(path, "key_markers is not a list of names")
     return MarkerSet(markers, links, reference, clusters, speeds,
-                     [str(k) for k in keys], str(data.get("name", "")))
+                     [str(k) for k in keys], str(data.get("name", "")), travel)
 
 
 def format_markerset(ms: MarkerSet) -> str:
@@ -102,6 +106,8 @@ def format_markerset(ms: MarkerSet) -> str:
     if "*" in ms.max_speed_mm_s:
         limits["max_speed_mm_s"] = float(ms.max_speed_mm_s["*"])
     per = {k: float(v) for k, v in ms.max_speed_mm_s.items() if k != "*"}
+    if ms.key_travel_mm > 0:
+        limits["key_travel_mm"] = float(ms.key_travel_mm)
     if per:
         limits["marker_max_speed_mm_s"] = per
     if limits:

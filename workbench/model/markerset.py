@@ -34,6 +34,9 @@ class MarkerSet:
     max_speed_mm_s: dict[str, float] = field(default_factory=dict)  # per marker ("*" = all)
     key_markers: list[str] = field(default_factory=list)  # markers on piano keys, if any
     name: str = ""
+    # key markers are fixed to the piano: they move only down from their reference (the
+    # key at rest) by up to this much (the key dip); 0 = not stated
+    key_travel_mm: float = 0.0
 
     @property
     def names(self) -> list[str]:

@@ -479,71 +479,182 @@ def default_segment(name: str) -> str:
     return ""
 
 
+_FINGER_CHAIN = ("NAIL", "DIP", "PIP", "MCP")
+_THUMB_CHAIN = ("NAIL", "IP", "MCP", "CMC")
+_ARM_CHAIN = ("FOREARM", "ELBOW", "SHOULDER")
+
+
+def _pair_stats(pos: np.ndarray, a: int, b: int) -> tuple[float, float, float, float] | None:
+    """(min, max, median, std) of the distance of markers a and b over the frames."""
+    d = np.linalg.norm(pos[:, a] - pos[:, b], axis=1)
+    d = d[np.isfinite(d)]
+    if len(d) < 2:
+        return None
+    return float(d.min()), float(d.max()), float(np.median(d)), float(d.std())
+
+
+def _chain_pairs(names: list[str]) -> list[tuple[str, str]]:
+    """Pairs a calibration links by anatomy, for the common naming: along each finger
+    (NAIL–DIP–PIP–MCP, thumb NAIL–IP–MCP–CMC) one and two joints apart; each PIP (IP) to
+    the neighbouring fingers' MCPs (which finger a PIP belongs to); each wrist styloid to
+    the other, to the forearm marker and to the thumb CMC and the index and little MCPs;
+    forearm–elbow–shoulder."""
+    have = set(names)
+    out: list[tuple[str, str]] = []
+
+    def add(a: str, b: str) -> None:
+        if a in have and b in have and a != b:
+            out.append((a, b))
+
+    fingers = ("INDEX", "MIDDLE", "RING", "LITTLE")
+    for side in ("R_", "L_"):
+        for f in fingers + ("THUMB",):
+            chain = [f"{side}{f}_{j}" for j in (_THUMB_CHAIN if f == "THUMB" else _FINGER_CHAIN)]
+            chain = [n for n in chain if n in have]
+            for i in range(len(chain) - 1):
+                add(chain[i], chain[i + 1])
+                if i + 2 < len(chain):
+                    add(chain[i], chain[i + 2])
+        for i, f in enumerate(fingers):
+            for j in (i - 1, i + 1):
+                if 0 <= j < len(fingers):
+                    add(f"{side}{f}_PIP", f"{side}{fingers[j]}_MCP")
+        add(f"{side}THUMB_IP", f"{side}INDEX_MCP")
+        rad, uln = f"{side}WRIST_RAD", f"{side}WRIST_ULN"
+        add(rad, uln)
+        for w in (rad, uln):
+            for h in ("THUMB_CMC", "INDEX_MCP", "LITTLE_MCP", "FOREARM"):
+                add(w, side + h)
+        arm = [side + n for n in _ARM_CHAIN if side + n in have]
+        for i in range(len(arm) - 1):
+            add(arm[i], arm[i + 1])
+    return out
+
+
+def _rigid_clusters(pos: np.ndarray, names: list[str], segs: list[str], body: list[int],
+                    rigid_std_mm: float) -> list[list[int]]:
+    """Markers of one segment (≥ 3) whose distances stay within `rigid_std_mm` (std) of
+    constant — the dorsum with the MCP heads, the forearm's styloids — trimmed of any
+    member that is not, then joined by any other marker of the side rigid to all of them."""
+    groups: dict[str, list[int]] = {}
+    for j in body:
+        if segs[j]:
+            groups.setdefault(segs[j], []).append(j)
+    std: dict[tuple[int, int], float] = {}
+
+    def sd(a: int, b: int) -> float:
+        k = (min(a, b), max(a, b))
+        if k not in std:
+            st = _pair_stats(pos, a, b)
+            std[k] = st[3] if st else np.inf
+        return std[k]
+
+    out: list[list[int]] = []
+    taken: set[int] = set()
+    for seg, mem in groups.items():
+        mem = [j for j in mem if j not in taken]   # none in two clusters
+        while len(mem) >= 3:
+            worst = max(mem, key=lambda a: max(sd(a, b) for b in mem if b != a))
+            if max(sd(worst, b) for b in mem if b != worst) <= rigid_std_mm:
+                break
+            mem.remove(worst)
+        if len(mem) < 3:
+            continue
+        side = names[mem[0]][:2]
+        for j in body:
+            if j not in mem and j not in taken and names[j][:2] == side and segs[j] != seg \
+                    and all(sd(j, b) <= rigid_std_mm for b in mem):
+                mem.append(j)
+        taken |= set(mem)
+        out.append(sorted(mem))
+    return out
+
+
 def build_markerset(truth: Capture, calibration_frames: tuple[int, int] = (0, 30),
                     segments: dict[str, str] | None = None, name: str = "hands",
                     link_max_mm: float = 130.0, link_max_std_mm: float = 2.0,
                     calibration_noise_mm: float = 0.3, speed_margin: float = 1.5,
-                    max_links_per_marker: int = 6, seed: int = 0) -> MarkerSet:
-    """The marker-set model a studio's calibration gives for this marker set.
+                    max_links_per_marker: int = 6, seed: int = 0, rigid_std_mm: float = 0.5,
+                    noise_margin_mm: float = 1.5, key_travel_mm: float = 10.0) -> MarkerSet:
+    """The marker-set model a studio's calibration (a static trial and a range-of-motion
+    trial, here the take itself) gives for this marker set.
 
     * markers with their segments (`segments`, else `default_segment`);
-    * links: pairs of one side (`R_`/`L_`) whose distance over the take has a standard
-      deviation ≤ `link_max_std_mm` and a mean ≤ `link_max_mm` (on one bone, or across
-      a joint at a stable distance); tolerance = max(2 mm, 4 σ + 1.5 mm) (measurement
-      noise included); dorsum pairs first, then the steadiest and nearest, at most
-      `max_links_per_marker` per marker;
-      a marker left without a link is linked to its steadiest partner;
-    * clusters: each hand's dorsum markers (`HAND_D1..3`);
+    * rigid clusters: the markers of one segment that keep their distances (std ≤
+      `rigid_std_mm`) — each hand's dorsum markers with the MCP heads and the thumb CMC,
+      each forearm's styloids and forearm marker — joined by any marker rigid to all of
+      them (e.g. the elbow marker on the forearm's end);
+    * links, each with its real tolerance — half the range of the distance over the
+      take plus `noise_margin_mm` for measurement noise, centred on the range: every
+      pair within a cluster; along each finger chain one and two joints apart, each
+      PIP to the neighbouring MCPs, wrist to hand and forearm, forearm–elbow–shoulder
+      (`_chain_pairs`); a marker outside the common naming is linked, as before, to
+      partners at a stable distance (std ≤ `link_max_std_mm`, mean ≤ `link_max_mm`,
+      at most `max_links_per_marker`), else to its steadiest partner;
+    * key markers (`KEY_<midi>`): fixed to the piano — no links; their reference is the
+      key at rest (the frames where the marker is within 1 mm of its highest), and
+      `key_travel_mm` (the 10 mm dip) is the only motion they have;
     * reference pose: the mean of the calibration frames (hands flat) as a calibration
       trial measures it (σ `calibration_noise_mm` per frame);
-    * speed limits: `speed_margin` × each marker's top speed (and the same for `*`);
-    * key markers: the `KEY_<midi>` names."""
+    * speed limits: `speed_margin` × each marker's top speed (and the same for `*`)."""
     pos = truth.positions
     names = list(truth.names)
+    idx = {n: j for j, n in enumerate(names)}
     n_f = pos.shape[0]
-    segs = segments or {}
-    markers = [Marker(n, segs.get(n, default_segment(n))) for n in names]
+    segs_map = segments or {}
+    segs = [segs_map.get(n, default_segment(n)) for n in names]
+    markers = [Marker(n, s) for n, s in zip(names, segs)]
     keys = [n for n in names if _is_key(n)]
     body = [j for j, n in enumerate(names) if not _is_key(n)]
     links: list[Link] = []
-    linked = set()
-    best: dict[int, tuple[float, int, float]] = {}
+    have: set[tuple[int, int]] = set()
+    count = dict.fromkeys(body, 0)
+
+    def link(a: int, b: int, st=None) -> bool:
+        k = (min(a, b), max(a, b))
+        if a == b or k in have:
+            return False
+        st = st or _pair_stats(pos, a, b)
+        if st is None:
+            return False
+        lo, hi = st[0], st[1]
+        links.append(Link(names[k[0]], names[k[1]], round(0.5 * (lo + hi), 3),
+                          round(0.5 * (hi - lo) + noise_margin_mm, 3)))
+        have.add(k)
+        count[a] += 1
+        count[b] += 1
+        return True
+
+    cl = _rigid_clusters(pos, names, segs, body, rigid_std_mm)
+    for c in cl:
+        for i, a in enumerate(c):
+            for b in c[i + 1:]:
+                link(a, b)
+    for a, b in _chain_pairs([names[j] for j in body]):
+        link(idx[a], idx[b])
+    # markers outside the common naming: pairs at a stable distance
+    conventional = {j for j in body if segs[j]}
     stable: list[tuple[float, float, int, int]] = []
+    best: dict[int, tuple[float, int, tuple]] = {}
     for ii, a in enumerate(body):
         for b in body[ii + 1:]:
-            if names[a][:2] != names[b][:2]:
+            if names[a][:2] != names[b][:2] or (a in conventional and b in conventional):
                 continue
-            d = np.linalg.norm(pos[:, a] - pos[:, b], axis=1)
-            d = d[np.isfinite(d)]
-            if len(d) < 2:
+            st = _pair_stats(pos, a, b)
+            if st is None:
                 continue
-            mean, std = float(d.mean()), float(d.std())
             for u, v in ((a, b), (b, a)):
-                if u not in best or std < best[u][0]:
-                    best[u] = (std, v, mean)
-            if mean <= link_max_mm and std <= link_max_std_mm:
-                stable.append((std, mean, a, b))
-    count = dict.fromkeys(body, 0)
-    dorsum = {j for j, n in enumerate(names) if n[2:].startswith("HAND_D")}
-    # dorsum pairs first, then the steadiest (to 0.1 mm), then the nearest
-    for std, mean, a, b in sorted(stable, key=lambda x: (not {x[2], x[3]} <= dorsum,
-                                                         round(x[0], 1), x[1])):
+                if u not in best or st[3] < best[u][0]:
+                    best[u] = (st[3], v, st)
+            if st[2] <= link_max_mm and st[3] <= link_max_std_mm:
+                stable.append((st[3], st[2], a, b))
+    for std, mean, a, b in sorted(stable, key=lambda x: (round(x[0], 1), x[1])):
         if count[a] < max_links_per_marker and count[b] < max_links_per_marker:
-            links.append(Link(names[a], names[b], round(mean, 3),
-                              round(max(2.0, 4.0 * std + 1.5), 3)))
-            linked |= {a, b}
-            count[a] += 1
-            count[b] += 1
+            link(a, b)
     for a in body:
-        if a not in linked and a in best:
-            std, b, mean = best[a]
-            links.append(Link(names[a], names[b], round(mean, 3), round(max(2.0, 4.0 * std + 1.5), 3)))
-            linked |= {a, b}
-    clusters = []
-    for side in ("R_", "L_"):
-        c = [n for n in names if n.startswith(side + "HAND_D")]
-        if len(c) >= 3:
-            clusters.append(sorted(c))
+        if count[a] == 0 and a in best:
+            link(a, best[a][1], best[a][2])
+    clusters = [[names[j] for j in c] for c in cl]
     a, b = calibration_frames
     a, b = max(0, a), min(n_f, max(b, a + 1))
     rng = np.random.default_rng(seed)
@@ -552,6 +663,12 @@ def build_markerset(truth: Capture, calibration_frames: tuple[int, int] = (0, 30
         ref_arr = np.nanmean(np.where(np.isfinite(cal), cal, np.nan), axis=0) if b > a else None
     reference = {n: ref_arr[j] for j, n in enumerate(names)
                  if ref_arr is not None and np.all(np.isfinite(ref_arr[j]))}
+    for n in keys:
+        p = pos[:, idx[n]]
+        p = p[np.isfinite(p).all(axis=1)]
+        if len(p):
+            rest = p[p[:, 2] >= p[:, 2].max() - 1.0]
+            reference[n] = rest.mean(axis=0) + rng.normal(scale=calibration_noise_mm / np.sqrt(len(rest)), size=3)
     speeds: dict[str, float] = {}
     if n_f > 2:
         sp = np.linalg.norm(np.gradient(pos, axis=0), axis=2) * truth.rate
@@ -561,7 +678,10 @@ def build_markerset(truth: Capture, calibration_frames: tuple[int, int] = (0, 30
                 speeds[n] = float(np.ceil(speed_margin * max(top[j], 100.0) / 100.0) * 100.0)
         if speeds:
             speeds["*"] = max(speeds.values())
-    return MarkerSet(markers, links, reference, clusters, speeds, keys, name)
+    ms = MarkerSet(markers, links, reference, clusters, speeds, keys, name)
+    if keys:
+        ms.key_travel_mm = float(key_travel_mm)
+    return ms
 
 
 # --------------------------------------------------------------------------- files
