@@ -63,7 +63,7 @@ class Labeller(Stage):
 
     name = "labeller"
     title = "Label and repair an optical capture with the marker-set model"
-    version = "1"
+    version = "3"  # 3: jump re-registration, key travel gating, numba assignment
     inputs = ("markerset",)
     optional_inputs = ("raw_capture", "system_capture")
     outputs = ("labelled",)
