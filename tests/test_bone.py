@@ -12,13 +12,13 @@ import pytest
 from workbench.errors import InputError
 from workbench.io import read_c3d, write_pig
 from workbench.io.bvh import read_bvh
-from workbench.model import Fingering, Note, Score, group_events
+from workbench.model import Fingering, Note, Score, group_events, standard_keyboard
 
 from pianocg_plugins.bone_solver.anatomy import build_arm
 from pianocg_plugins.bone_solver.evaluate import summary
 from pianocg_plugins.bone_solver.exercises import scale_arpeggio_exercise
 from pianocg_plugins.bone_solver.keyframes import KeyboardSurface, speed_from_velocity
-from pianocg_plugins.bone_solver.kinematics import Kinematics, ik_objective
+from pianocg_plugins.bone_solver.kinematics import Kinematics, ik_objective, surface_z
 from pianocg_plugins.bone_solver.pipeline import animate
 
 
@@ -68,6 +68,54 @@ def test_keyframe_gradient_matches_finite_differences():
         num[i] = (ik_objective(q + e, *kin.objective_args(), *extra)[0]
                   - ik_objective(q - e, *kin.objective_args(), *extra)[0]) / 2e-6
     np.testing.assert_allclose(g, num, rtol=1e-4, atol=1e-3 * np.abs(g).max() * 1e-3 + 1e-2)
+
+
+def test_keyframe_segment_clearance_gradient_and_effect():
+    """The segment term (DIP, distal middle, PIP above the key tops) has an exact gradient,
+    and a pose with a finger's DIP inside the keys pays for it."""
+    arm = build_arm("R")
+    kin = Kinematics(arm)
+    surf = KeyboardSurface()
+    q = arm.relaxed.copy()
+    P = kin.fk(q)[0][0]
+    # raise the keyboard so that the index DIP is 4 mm below the key top under it
+    dip = P[arm.parents[arm.tips[1]]]
+    args = surf.args()
+    s0 = surface_z(dip[0], dip[1], *args, 1.0)
+    assert s0 > -20.0
+    dz = dip[2] + 4.0 - s0
+    bx0, bx1, by0, btop, wx0, wtop = args
+    extra = (np.zeros((5, 3)), np.zeros(5), np.zeros(5), 3.0, bx0, bx1, by0, btop + dz, wx0,
+             wtop + dz, q, np.zeros(arm.n_q), arm.relaxed, arm.posture_scale, 0.0, 0.0)
+    f0, _ = ik_objective(q, *kin.objective_args(), *extra, 0.0, 1.5)
+    f1, g = ik_objective(q, *kin.objective_args(), *extra, 1.0, 1.5)
+    assert f0 == 0.0 and f1 >= (4.0 + 1.5) ** 2 * 0.99
+    num = np.zeros_like(q)
+    for i in range(len(q)):
+        e = np.zeros_like(q)
+        e[i] = 1e-6
+        num[i] = (ik_objective(q + e, *kin.objective_args(), *extra, 1.0, 1.5)[0]
+                  - ik_objective(q - e, *kin.objective_args(), *extra, 1.0, 1.5)[0]) / 2e-6
+    np.testing.assert_allclose(g, num, rtol=1e-4, atol=1e-3 * np.abs(g).max() + 1e-6)
+
+
+def test_segment_floor_follows_the_key_boxes():
+    from pianocg_plugins.bone_solver.trajectory import (SEG_CLEAR_MM, key_arrays, seg_floor,
+                                                        white_midis)
+    kb = standard_keyboard()
+    ka, wm = key_arrays(), white_midis()
+    cs = kb[61]
+    # over a black key: its top; over a white key in front: the white top; own key: none
+    assert seg_floor(cs.centre_x, 100.0, *ka, wm, -1, -1) == pytest.approx(cs.z1 + SEG_CLEAR_MM)
+    assert seg_floor(kb[60].centre_x, 30.0, *ka, wm, -1, -1) == pytest.approx(
+        kb[60].z1 + SEG_CLEAR_MM)
+    assert seg_floor(cs.centre_x, 100.0, *ka, wm, 61, -1) < -100.0
+    # the back of D between the black keys belongs to D
+    d = kb[62]
+    x = 0.5 * (kb[61].x1 + kb[63].x0)
+    assert seg_floor(x, 120.0, *ka, wm, 62, -1) < -100.0
+    assert seg_floor(x, 120.0, *ka, wm, -1, -1) == pytest.approx(d.z1 + SEG_CLEAR_MM)
+    assert seg_floor(cs.centre_x, -5.0, *ka, wm, -1, -1) < -100.0
 
 
 def test_speed_map_is_monotone():
@@ -222,7 +270,9 @@ def test_held_fingertip_stays_on_its_key(exercise):
                 devs.append(max(np.hypot(tips[:, 0] - e.x, tips[:, 1] - e.y).max(),
                                 np.abs(tips[:, 2] - (e.top - e.depth)).max()))
     assert len(devs) > 40
-    assert np.median(devs) < 0.8 and np.percentile(devs, 90) < 1.5
+    # (the keyframes keep every finger's DIP and distal segment above the key tops: a few
+    # 32 ms holds of the closing chords now sit a little further from the bed)
+    assert np.median(devs) < 0.8 and np.percentile(devs, 90) < 1.6
 
 
 def test_fingertip_plan_is_c2_and_dip_reaches_the_key_bed():

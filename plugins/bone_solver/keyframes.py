@@ -9,11 +9,16 @@ still holds. `solve_keyframes` then finds each keyframe's pose with scipy's
 L-BFGS-B (bounds = joint ranges, the finger flexions kept `finger_margin_deg` inside theirs
 so the fingers can still press and lift from every keyframe), minimising change from the
 previous keyframe plus the load, with the striking and holding fingertips on their keys a
-little way into the key travel (`contact`), and the other fingertips above the keys (and
-not hanging below them in front of the keyboard). Each keyframe is warm-started from the
+little way into the key travel (`contact`), the other fingertips above the keys (and
+not hanging below them in front of the keyboard), and the DIP joint, distal segment middle
+and PIP joint of fingers 2–5 above the key tops (`w_seg`: no claw whose DIP leads it into
+a key). Each keyframe is warm-started from the
 previous one. When a keystroke lands more than `hold_retry_mm` off, the keys still held
 are let go first (the new keystroke comes first; holds the new pose can keep stay), then
-random restarts of the hand are tried; a chord that still cannot be played is reported
+random restarts of the hand are tried, then the chord's strike points are moved back
+along their keys (`_move_strike_points`: a white key still in front of the black keys, a
+black key within its front half) with the flexion margin halved; a chord that still cannot
+be played is reported
 with its span against the hand's widest stretch between those fingers (`max_span`).
 
 Loudness enters only through the target speed (`speed_from_velocity`), never here: a
@@ -234,6 +239,8 @@ class IKSettings:
     w_hold: float = 1.0         # per mm² for a holding fingertip
     w_clear: float = 1.0        # per mm² below the clearance height
     clear_margin_mm: float = 3.0
+    w_seg: float = 1.0          # per mm² of a DIP / distal middle / PIP below the key tops
+    seg_margin_mm: float = 0.0  # ... plus this (the hand IK keeps them SEG_CLEAR_MM above)
     w_prev_arm: float = 20.0    # per rad² change of an arm DOF from the previous keyframe
     w_prev_finger: float = 1.0  # per rad² change of a finger DOF
     w_post: float = 1.0
@@ -387,6 +394,10 @@ def solve_keyframes(arm: ArmModel, kin: Kinematics, frames: list[Keyframe],
                 q, tips, errs = q2, tips2, errs2
             else:
                 kf.holds = holds
+        if len(errs) > 1 and max(errs.values()) > st.tol_mm:
+            q, tips, errs, its2 = _move_strike_points(arm, kin, kf, st, surf, args, bounds,
+                                                      q_prev, wp_n, q, tips, errs)
+            its += its2
         while len(errs) > 1 and max(errs.values()) > st.tol_mm:
             # the chord cannot be played as fingered: drop its worst keystroke, keep the rest
             f = max(errs, key=errs.get)
@@ -419,6 +430,49 @@ def solve_keyframes(arm: ArmModel, kin: Kinematics, frames: list[Keyframe],
     return unreachable
 
 
+# A chord out of reach with the standard strike points may be played with its keys struck
+# further back along the key (a white key still in front of the black keys, a black key
+# within its front half): these offsets (mm, away from the player) are tried in turn, for
+# the white keys and then for all the keys of the chord, with the finger flexions' margin
+# (`finger_margin_deg`) halved.
+STRIKE_BACK_MM = (8.0, 16.0, 24.0)
+WHITE_BACK_LIMIT_MM = 54.0    # a white key's strike point stays in front of this (black keys at 58)
+
+
+def _move_strike_points(arm, kin, kf, st, surf, args, bounds, q_prev, wp, q, tips, errs):
+    """Retry an unreachable chord with its strike points moved back along their keys and
+    the flexion margin halved; the strikes' targets move with the best pose found (still
+    on their keys' top surfaces). Returns the best (q, tips, errs, iterations)."""
+    kb = standard_keyboard()
+    orig = {f: s.target.copy() for f, s in kf.strikes.items()}
+    best = (max(errs.values()), q, tips, errs, dict(orig))
+    its = 0
+    relaxed_bounds = list(zip(*working_range(arm, 0.5 * st.finger_margin_deg)))
+    for which in ("white", "all"):
+        for dy in STRIKE_BACK_MM:
+            for f, s in kf.strikes.items():
+                k = kb[s.midi]
+                t = orig[f].copy()
+                if not k.black:
+                    t[1] = min(t[1] + dy, WHITE_BACK_LIMIT_MM)
+                elif which == "all":
+                    t[1] = min(t[1] + dy, k.y0 + 0.5 * (k.y1 - k.y0))
+                s.target = t
+            q2, tips2, errs2, its2 = _solve_one(arm, kin, kf, st, surf, args, relaxed_bounds,
+                                                q_prev, wp)
+            its += its2
+            if max(errs2.values()) < best[0]:
+                best = (max(errs2.values()), q2, tips2, errs2,
+                        {f: s.target.copy() for f, s in kf.strikes.items()})
+            if best[0] <= st.tol_mm:
+                break
+        if best[0] <= st.tol_mm:
+            break
+    for f, s in kf.strikes.items():
+        s.target = best[4][f]
+    return best[1], best[2], best[3], its
+
+
 def _solve_one(arm, kin, kf, st, surf, args, bounds, q_prev, wp):
     """One keyframe: Gauss-Newton warm start, L-BFGS-B polish, stiffer contact if needed."""
     if True:
@@ -438,7 +492,8 @@ def _solve_one(arm, kin, kf, st, surf, args, bounds, q_prev, wp):
 
         def solve(x0, w_tip_, w_clear=w_clear, wp=wp):
             extra = (targets, w_tip_, w_clear, st.clear_margin_mm, *surf.args(), q_prev, wp,
-                     arm.relaxed, arm.posture_scale, st.w_post, st.w_grav)
+                     arm.relaxed, arm.posture_scale, st.w_post, st.w_grav, st.w_seg,
+                     st.seg_margin_mm)
             lo, hi = (np.array(b) for b in zip(*bounds))
             xg, _ = ik_gauss_newton(x0, lo, hi, st.gn_iters, *args, *extra)
 

@@ -21,7 +21,7 @@ FRONT_ZONE_MM = 25.0
 G_MM = 9.81e-3  # N per kg, times 1e-3 so torques from kg·mm come out in N·m
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True)
 def _rot(ax, ang, out):
     c = np.cos(ang)
     s = np.sin(ang)
@@ -38,14 +38,14 @@ def _rot(ax, ang, out):
     out[2, 2] = t * z * z + c
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True)
 def _mm(a, b, out):
     for i in range(3):
         for j in range(3):
             out[i, j] = a[i, 0] * b[0, j] + a[i, 1] * b[1, j] + a[i, 2] * b[2, j]
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True)
 def _fk(theta, parents, offsets, dof_start, dof_count, dof_axis, Rw, P, A, Loc):
     """Fill world rotations Rw (J,3,3), positions P (J,3), world axes A (T,3) and local
     rotations Loc (J,3,3) for one pose."""
@@ -130,14 +130,14 @@ def tips_batch_kernel(thetas, parents, offsets, dof_start, dof_count, dof_axis, 
     return out
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True)
 def _cross(a, b, out):
     out[0] = a[1] * b[2] - a[2] * b[1]
     out[1] = a[2] * b[0] - a[0] * b[2]
     out[2] = a[0] * b[1] - a[1] * b[0]
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True)
 def _moments(P, Rw, seg_mass, seg_com, parents, mu):
     """mu[j] = sum over the subtree of j of m_s (c_s − p_j), kg·mm."""
     J = parents.shape[0]
@@ -185,7 +185,7 @@ def gravity_batch_kernel(thetas, parents, offsets, dof_start, dof_count, dof_axi
     return out
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True)
 def surface_z(x, y, bx0, bx1, by0, btop, wx0, wtop, margin):
     """Top of the key surface under (x, y): a black key's top if (x, y) is over one
     (grown by `margin`), else the white key's; in the 25 mm in front of the keys the
@@ -206,11 +206,12 @@ def surface_z(x, y, bx0, bx1, by0, btop, wx0, wtop, margin):
     return wtop[w]
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True)
 def _ik_terms(q, theta_src, theta_scale, parents, offsets, dof_start, dof_count, dof_axis,
               dof_joint, anc, tips, seg_mass, seg_com, strength,
               targets, w_tip, w_clear, clear_margin, bx0, bx1, by0, btop, wx0, wtop,
-              q_prev, w_prev, relaxed, pscale, w_post, w_grav, want_h):
+              q_prev, w_prev, relaxed, pscale, w_post, w_grav, want_h, w_seg=0.0,
+              seg_margin=0.0):
     """Keyframe objective f, its gradient g and (if `want_h`) a Gauss-Newton Hessian H.
 
     f = Σ_f w_tip[f] |tip_f − target_f|²                       (contact, mm²)
@@ -218,6 +219,12 @@ def _ik_terms(q, theta_src, theta_scale, parents, offsets, dof_start, dof_count,
       + Σ_q w_prev[q] (q − q_prev)²                              (change from the previous keyframe)
       + w_post Σ_q ((q − relaxed) / scale)²                      (posture)
       + w_grav Σ_k (τ_k / strength_k)²                           (gravity torques)
+      + w_seg Σ_f Σ_p max(0, surface(p) + seg_margin − z_p)²     (segments above the keys)
+
+    The segment points p of every finger are its DIP joint (thumb: IP), the middle of its
+    distal segment and its PIP joint (thumb: MCP), against the key tops at rest of *every*
+    key, the finger's own included: a fingertip in its key with the DIP above the key top
+    is a finger striking with its pad, not a claw whose DIP leads it into the key.
     """
     T = theta_src.shape[0]
     Q = q.shape[0]
@@ -270,6 +277,45 @@ def _ik_terms(q, theta_src, theta_scale, parents, offsets, dof_start, dof_count,
                     for j in range(Q):
                         H[i, j] += 2.0 * (wxyz * (Jq[0, i] * Jq[0, j] + Jq[1, i] * Jq[1, j])
                                           + (wxyz + wz) * Jq[2, i] * Jq[2, j])
+    if w_seg > 0.0:
+        pt = np.empty(3)
+        for fi in range(1, tips.shape[0]):   # fingers 2-5 (the thumb strikes with its side)
+            tj = tips[fi]
+            dj = parents[tj]
+            pj = parents[dj]
+            for p in range(3):
+                if p == 0:
+                    ja, jb, wb = dj, dj, 0.0
+                elif p == 1:
+                    ja, jb, wb = dj, tj, 0.5
+                else:
+                    ja, jb, wb = pj, pj, 0.0
+                for a in range(3):
+                    pt[a] = (1.0 - wb) * P[ja, a] + wb * P[jb, a]
+                s = surface_z(pt[0], pt[1], bx0, bx1, by0, btop, wx0, wtop, 1.0)
+                h = s + seg_margin - pt[2]
+                if s < -20.0 or h <= 0.0:
+                    continue
+                f += w_seg * h * h
+                Jq[2, :] = 0.0
+                for k in range(T):
+                    jk = dof_joint[k]
+                    for hh in range(2):
+                        jj = ja if hh == 0 else jb
+                        ww = 1.0 - wb if hh == 0 else wb
+                        if ww == 0.0 or not anc[jk, jj]:
+                            continue
+                        a0 = A[k, 0]
+                        a1 = A[k, 1]
+                        Jq[2, theta_src[k]] += ww * theta_scale[k] * (
+                            a0 * (P[jj, 1] - P[jk, 1]) - a1 * (P[jj, 0] - P[jk, 0]))
+                for i in range(Q):
+                    g[i] += -2.0 * w_seg * h * Jq[2, i]
+                if want_h:
+                    for i in range(Q):
+                        if Jq[2, i] != 0.0:
+                            for j in range(Q):
+                                H[i, j] += 2.0 * w_seg * Jq[2, i] * Jq[2, j]
     # gravity torques and their gradient
     if w_grav > 0.0:
         mu = np.empty((J, 3))
@@ -324,12 +370,12 @@ def _ik_terms(q, theta_src, theta_scale, parents, offsets, dof_start, dof_count,
 def ik_objective(q, theta_src, theta_scale, parents, offsets, dof_start, dof_count, dof_axis,
                  dof_joint, anc, tips, seg_mass, seg_com, strength,
                  targets, w_tip, w_clear, clear_margin, bx0, bx1, by0, btop, wx0, wtop,
-                 q_prev, w_prev, relaxed, pscale, w_post, w_grav):
+                 q_prev, w_prev, relaxed, pscale, w_post, w_grav, w_seg=0.0, seg_margin=0.0):
     """The keyframe objective and its gradient (see `_ik_terms`)."""
     f, g, _ = _ik_terms(q, theta_src, theta_scale, parents, offsets, dof_start, dof_count,
                         dof_axis, dof_joint, anc, tips, seg_mass, seg_com, strength, targets,
                         w_tip, w_clear, clear_margin, bx0, bx1, by0, btop, wx0, wtop, q_prev,
-                        w_prev, relaxed, pscale, w_post, w_grav, False)
+                        w_prev, relaxed, pscale, w_post, w_grav, False, w_seg, seg_margin)
     return f, g
 
 
@@ -337,7 +383,7 @@ def ik_objective(q, theta_src, theta_scale, parents, offsets, dof_start, dof_cou
 def ik_gauss_newton(q0, lo, hi, iters, theta_src, theta_scale, parents, offsets, dof_start,
                     dof_count, dof_axis, dof_joint, anc, tips, seg_mass, seg_com, strength,
                     targets, w_tip, w_clear, clear_margin, bx0, bx1, by0, btop, wx0, wtop,
-                    q_prev, w_prev, relaxed, pscale, w_post, w_grav):
+                    q_prev, w_prev, relaxed, pscale, w_post, w_grav, w_seg=0.0, seg_margin=0.0):
     """Damped, bound-projected Gauss-Newton on the keyframe objective: a fast warm start
     that L-BFGS-B then polishes (few iterations instead of hundreds)."""
     Q = q0.shape[0]
@@ -347,7 +393,7 @@ def ik_gauss_newton(q0, lo, hi, iters, theta_src, theta_scale, parents, offsets,
     f, g, H = _ik_terms(q, theta_src, theta_scale, parents, offsets, dof_start, dof_count,
                         dof_axis, dof_joint, anc, tips, seg_mass, seg_com, strength, targets,
                         w_tip, w_clear, clear_margin, bx0, bx1, by0, btop, wx0, wtop, q_prev,
-                        w_prev, relaxed, pscale, w_post, w_grav, True)
+                        w_prev, relaxed, pscale, w_post, w_grav, True, w_seg, seg_margin)
     lam = 1e-3
     for it in range(iters):
         Hd = H.copy()
@@ -361,7 +407,7 @@ def ik_gauss_newton(q0, lo, hi, iters, theta_src, theta_scale, parents, offsets,
                                dof_count, dof_axis, dof_joint, anc, tips, seg_mass, seg_com,
                                strength, targets, w_tip, w_clear, clear_margin, bx0, bx1, by0,
                                btop, wx0, wtop, q_prev, w_prev, relaxed, pscale, w_post,
-                               w_grav, True)
+                               w_grav, True, w_seg, seg_margin)
         if fn < f:
             small = f - fn < 1e-7 * (1.0 + f)
             q, f, g, H = qn, fn, gn, Hn

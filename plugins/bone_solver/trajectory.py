@@ -32,13 +32,18 @@ the hand (wrist and fingers) through whole-hand inverse kinematics, over a C2 ar
    bounded Levenberg-Marquardt (active set at the joint limits), all five fingertips on
    their targets (a tip on its key weighted IK_CONTACT), regularised toward the base
    (ik_lambda; the wrist IK_WRIST times stiffer, the spreads IK_STIFF, the thumb CMC IK_CMC times),
-   tracked sample to sample. Joint ranges are bounds, so the motion never leaves them.
+   tracked sample to sample; every finger's DIP, distal middle, PIP and tip kept above the
+   key under it (`seg_floor`, one-sided residuals of weight SEG_W, its own key open only
+   from its strike: a rising curled finger lifts or uncurls before passing over the black
+   keys). Joint ranges are bounds, so the motion never leaves them.
    A hold the hand cannot keep (IK residual > hold_tol_mm, or the hand-carried tip carried
    more than hold_drift_mm away) is released just before (`_shorten_holds`). The finger
    flexions meet a soft bound IK_BOUND_MARGIN inside their ranges (no kink at a limit).
 4. **Smoothing** (`smooth_hand`): the hand IK on a dense grid, its deviation from the base
    smoothed in time (a weighted third-difference smoother: stiff where a fingertip is on,
-   about to strike, or coming out of its key; free flight smoothed), stored as a C2 spline.
+   about to strike, or coming out of its key; free flight smoothed), stored as a C2 spline;
+   where the smoothed motion puts a finger point into a key the IK kept it out of, the
+   smoother is held to the IK there and run again (SMOOTH_ROUNDS).
    The per-sample IK now and then changes branch or meets a limit: without this, a kink
    (a large jerk) in the joints and a jump in the markers.
 
@@ -85,6 +90,9 @@ IK_STIFF = 20.0          # MCP spread regularisation, times ik_lambda
 SMOOTH_RATE_HZ = 240.0   # the dense grid of smooth_hand ...
 SMOOTH_LAMBDA = 2.0e5    # ... its jerk weight at 240 Hz (scaled by rate⁶): free joints smoothed over ~8 samples
 SMOOTH_CONTACT_W = 1.0e5 # ... and the weight of a fingertip on (or about to strike) its key against a free one
+SMOOTH_ROUNDS = 4         # ... re-run where the smoothed motion enters a key the IK avoided,
+SMOOTH_HOLD_W = 1.0e4     # ... held to the IK there with this weight
+SMOOTH_HOLD_N = 6         # ... over this many samples either side
 SMOOTH_PRE_S = 0.012     # the strike's window opens this long before it ...
 SMOOTH_POST_S = 0.020    # ... closes this long after the tip is out of its key ...
 SMOOTH_RAMP_S = 0.040    # ... with C2 ramps this long
@@ -109,7 +117,7 @@ def quintic(p0, v0, a0, p1, v1, a1, T):
     return np.array([p0, v0, a0 / 2.0, c3, c4, c5])
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True)
 def _quintic_nb(p0, v0, p1, v1, T, out):
     if T < 1e-6:
         T = 1e-6
@@ -126,7 +134,7 @@ def _minjerk(s):
     return s ** 3 * (10 - 15 * s + 6 * s ** 2)
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True)
 def _mj(s):
     if s <= 0.0:
         return 0.0
@@ -135,17 +143,17 @@ def _mj(s):
     return s * s * s * (10.0 - 15.0 * s + 6.0 * s * s)
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True)
 def _pv(c, u):
     return ((((c[5] * u + c[4]) * u + c[3]) * u + c[2]) * u + c[1]) * u + c[0]
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True)
 def _pa(c, u):
     return ((20 * c[5] * u + 12 * c[4]) * u + 6 * c[3]) * u + 2 * c[2]
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True)
 def _smax(z, floor, k):
     """C2 smooth max(z, floor): exact when |z − floor| ≥ k."""
     u = (floor - z) / k
@@ -156,7 +164,7 @@ def _smax(z, floor, k):
     return z + k * (u + 1.0) ** 3 * (3.0 - u) / 16.0
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True)
 def key_floor(x, y, kx0, kx1, ky0, ktop, kblack, ex_a, ex_b):
     """Lowest height (mm) a fingertip may have at (x, y) without entering a key other than
     ex_a / ex_b (MIDI; −1 none), C2-smooth: C_WHITE_MM above the white tops over the keys
@@ -254,7 +262,7 @@ class _PlanBuilder:
                           np.ascontiguousarray(np.concatenate(self.I)))
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True)
 def _ramp(t, a, b, t0, t1):
     den = t1 - t0
     if not (den > 0.0) or not np.isfinite(den):
@@ -262,7 +270,7 @@ def _ramp(t, a, b, t0, t1):
     return a + (b - a) * _mj((t - t0) / den)
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True)
 def _target_piece(t, k, F, C, I, bx, by, bz, kx0, kx1, ky0, ktop, kblack, out,
                   use_floor=True):
     """Target of the fingertip at time t on piece k, given the hand-carried tip (bx,by,bz)."""
@@ -336,7 +344,7 @@ def plan_deficit(t, p, F, I, kx0, kx1, ky0, ktop, kblack):
     return out
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True)
 def _set_piece(F, C, I, k, t0, t1, mode, wza, wzb, zs, ze, wxa, wxb, ws, we, ax, ay, exa, exb,
                clear):
     F[k, T0] = t0
@@ -361,7 +369,7 @@ def _set_piece(F, C, I, k, t0, t1, mode, wza, wzb, zs, ze, wxa, wxb, ws, we, ax,
         C[k, j] = 0.0
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True)
 def gap_pieces(kind, H, phi, t_from, t_to, bed, top_prev, v, ax, ay, exa, exb, h_end):
     """The pieces (F, C, I) of one approach with lift H (mm above the strike height) and
     via-point fraction phi; h_end is the strike height above the hand-carried tip at the
@@ -428,7 +436,7 @@ def gap_pieces(kind, H, phi, t_from, t_to, bed, top_prev, v, ax, ay, exa, exb, h
 
 
 # ------------------------------------------------------------------ finger IK
-@njit(cache=True, fastmath=True)
+@njit(cache=True)
 def _chain_tip(qf, wR, wP, c_off, c_start, c_count, c_axis, c_src, c_scale, Jac):
     """Tip of a finger chain hanging from the wrist frame (wR, wP) and its Jacobian."""
     nj = c_off.shape[0]
@@ -465,7 +473,7 @@ def _chain_tip(qf, wR, wP, c_off, c_start, c_count, c_axis, c_src, c_scale, Jac)
     return p
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True)
 def _masked_solve(H, g, mu, free, L, x):
     """x = (H + mu·diag(H + 1))⁻¹ g over the free coordinates (x = 0 elsewhere), by an
     in-place Cholesky factorisation (H symmetric positive definite)."""
@@ -507,7 +515,7 @@ def _masked_solve(H, g, mu, free, L, x):
         x[r] = v / L[r, r]
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True)
 def _barrier(x, lo, hi, m):
     """Soft bound: (lo + m − x)² inside the margin m above lo (and likewise below hi), else
     0; returns the value and its first and second derivatives in x."""
@@ -520,9 +528,114 @@ def _barrier(x, lo, hi, m):
     return 0.0, 0.0, 0.0
 
 
+
+# Segment clearance in the hand IK: per finger three points that must stay out of the keys
+# the finger does not play — the DIP joint (thumb: IP), the middle of the distal segment and
+# the PIP joint (thumb: MCP) — each kept above the key under it (`seg_floor`, the finger's
+# open keys excluded), a one-sided residual of weight SEG_W
+# per mm² (a curled finger rising out of a white key lifts or uncurls before its DIP can
+# pass through the black keys behind).
+SEG_W = 6.0
+SEG_W_CONTACT = 1.0      # ... and this while the finger holds a key (the contact ramps)
+SEG_CLEAR_MM = 1.0       # the segment floor: this far above the key top under the point
+SEG_GROW_MM = 1.0        # ... a black key's box grown by this (a DIP meets it ahead of its edge)
+NSEG = 4                 # DIP, distal middle, PIP, and the tip itself
+SEG_BEFORE_S = 0.002     # a finger's segments may enter its key only from (just before) the strike
+
+
+@njit(cache=True)
+def seg_floor(x, y, kx0, kx1, ky0, ktop, kblack, wmidi, ex_a, ex_b):
+    """Lowest height of a finger segment point at (x, y): SEG_CLEAR_MM above the top of
+    the key under it (a black key's box grown by SEG_GROW_MM, else the white key's), none (−1e3)
+    over the keys ex_a / ex_b, in front of or behind the keyboard. Unlike `key_floor` this
+    follows the real key boxes: a DIP over its own white key's narrow back part, between
+    the black keys, is over its own key."""
+    if y < 0.0 or y > 150.0:
+        return -1e3
+    w = int((x - kx0[wmidi[0] - 21]) / 23.5)
+    if w < 0 or w >= wmidi.shape[0]:
+        return -1e3
+    m = wmidi[w]
+    for d in (-1, 1):
+        b = m + d - 21
+        if 0 <= b < kblack.shape[0] and kblack[b] and kx0[b] - SEG_GROW_MM <= x \
+                <= kx1[b] + SEG_GROW_MM and y >= ky0[b] - SEG_GROW_MM:
+            m = m + d
+            break
+    if m == ex_a or m == ex_b:
+        return -1e3
+    return ktop[m - 21] + SEG_CLEAR_MM
+
+
+@njit(cache=True)
+def seg_depths(pts, ex, kx0, kx1, ky0, ktop, kblack, wmidi):
+    """How far (mm) each point (n, 3) is below the top of the key under it (keys ex[i, 0]
+    and ex[i, 1] open; ≤ 0 when clear)."""
+    n = pts.shape[0]
+    out = np.full(n, -1e3)
+    for i in range(n):
+        fl = seg_floor(pts[i, 0], pts[i, 1], kx0, kx1, ky0, ktop, kblack, wmidi, ex[i, 0],
+                       ex[i, 1])
+        if fl > -100.0:
+            out[i] = fl - SEG_CLEAR_MM - pts[i, 2]
+    return out
+
+
+@njit(cache=True)
+def _seg_point(P, parents, tip, p, out):
+    """Point p (0 DIP, 1 distal middle, 2 PIP, 3 tip) of the finger ending at joint `tip`; returns
+    the joint(s) it hangs from (a, b) with weights (a gets 1 − w, b gets w)."""
+    dip = parents[tip]
+    if p == 0:
+        for a in range(3):
+            out[a] = P[dip, a]
+        return dip, dip, 0.0
+    if p == 1:
+        for a in range(3):
+            out[a] = 0.5 * (P[dip, a] + P[tip, a])
+        return dip, tip, 0.5
+    if p == 3:
+        for a in range(3):
+            out[a] = P[tip, a]
+        return tip, tip, 0.0
+    pip = parents[dip]
+    for a in range(3):
+        out[a] = P[pip, a]
+    return pip, pip, 0.0
+
+
+@njit(cache=True)
+def _seg_resid(P, parents, tips, exk, kx0, kx1, ky0, ktop, kblack, wmidi, sw_seg, es, segj,
+               segw):
+    """Residuals (sw·(floor − z) where the point is below its floor, else 0) of the
+    segment points of every finger; fills es (5·NSEG), the joints and weights of each
+    active point (segj (5·NSEG, 2), segw); returns their summed squares."""
+    pt = np.empty(3)
+    tot = 0.0
+    for f in range(tips.shape[0]):
+        for p in range(NSEG):
+            r = f * NSEG + p
+            ja, jb, w = _seg_point(P, parents, tips[f], p, pt)
+            e0 = 2 if p == 3 else 0     # the tip's open keys: from EX_BEFORE_S before a strike
+            fl = seg_floor(pt[0], pt[1], kx0, kx1, ky0, ktop, kblack, wmidi, exk[f, e0],
+                           exk[f, e0 + 1])
+            h = fl - pt[2]
+            if fl > -100.0 and h > 0.0:
+                es[r] = sw_seg[f] * h
+                segj[r, 0] = ja
+                segj[r, 1] = jb
+                segw[r] = w
+                tot += es[r] * es[r]
+            else:
+                es[r] = 0.0
+                segj[r, 0] = -1
+    return tot
+
+
 @njit(cache=True)
 def hand_ik(t, qb, targets, wts, theta_src, theta_scale, parents, offsets, dof_start, dof_count,
-            dof_axis, dof_joint, anc, tips, col, lam, lo, hi, iters, bmargin):
+            dof_axis, dof_joint, anc, tips, col, lam, lo, hi, iters, bmargin, seg_ex, kx0, kx1,
+            ky0, ktop, kblack, wmidi, w_seg):
     """The hand's joints putting all five fingertips on their targets (n, 5, 3), per
     sample: bounded Levenberg-Marquardt (active set at the bounds) over the q indices
     with col[q] >= 0 (the wrist and every finger joint), minimising
@@ -560,7 +673,19 @@ def hand_ik(t, qb, targets, wts, theta_src, theta_scale, parents, offsets, dof_s
     dq = np.empty(m)
     free = np.ones(m, dtype=np.bool_)
     sw = np.ones(nt)
+    ns = nt * NSEG
+    sws = np.empty(nt)
+    use_seg = False
+    es = np.zeros(ns)
+    segj = np.full((ns, 2), -1, dtype=np.int64)
+    segw = np.zeros(ns)
+    Js = np.zeros((ns, m))
     for i in range(n):
+        exk = seg_ex[i]
+        use_seg = False
+        for f in range(nt):
+            sws[f] = np.sqrt(w_seg[i, f])
+            use_seg = use_seg or w_seg[i, f] > 0.0
         warm = WARM_START and i > 0 and 0.0 < t[i] - t[i - 1] <= 0.02
         for k in range(Q):
             q[k] = qb[i, k]
@@ -578,6 +703,9 @@ def hand_ik(t, qb, targets, wts, theta_src, theta_scale, parents, offsets, dof_s
             for a in range(3):
                 e[3 * f + a] = sw[f] * (targets[i, f, a] - P[tips[f], a])
                 def_f += e[3 * f + a] ** 2
+        if use_seg:
+            def_f += _seg_resid(P, parents, tips, exk, kx0, kx1, ky0, ktop, kblack, wmidi, sws, es,
+                                segj, segw)
         for j in range(m):
             k = idx[j]
             def_f += lam[j] * (q[k] - qb[i, k]) ** 2
@@ -605,16 +733,43 @@ def hand_ik(t, qb, targets, wts, theta_src, theta_scale, parents, offsets, dof_s
                         Jac[3 * f, c] += s * (a[1] * r2 - a[2] * r1)
                         Jac[3 * f + 1, c] += s * (a[2] * r0 - a[0] * r2)
                         Jac[3 * f + 2, c] += s * (a[0] * r1 - a[1] * r0)
+            nact = 0
+            if use_seg:
+                Js[:, :] = 0.0
+                for r_ in range(ns):
+                    if segj[r_, 0] < 0:
+                        continue
+                    nact += 1
+                    for k in range(T):
+                        c = col[theta_src[k]]
+                        if c < 0:
+                            continue
+                        jk = dof_joint[k]
+                        a = A[k]
+                        for h_ in range(2):
+                            jj = segj[r_, h_]
+                            ww = segw[r_] if h_ == 1 else 1.0 - segw[r_]
+                            if ww == 0.0 or not anc[jk, jj]:
+                                continue
+                            r0 = P[jj, 0] - P[jk, 0]
+                            r1 = P[jj, 1] - P[jk, 1]
+                            Js[r_, c] += sws[r_ // NSEG] * ww * theta_scale[k] * (a[0] * r1 - a[1] * r0)
             for r in range(m):
                 acc = 0.0
                 for a in range(3 * nt):
                     acc += Jac[a, r] * e[a]
+                if nact > 0:
+                    for a in range(ns):
+                        acc += Js[a, r] * es[a]
                 bv, b1, b2 = _barrier(q[idx[r]], lo[idx[r]], hi[idx[r]], bmargin[r])
                 g[r] = acc - lam[r] * (q[idx[r]] - qb[i, idx[r]]) - 0.5 * IK_BOUND_W * b1
                 for c in range(r, m):
                     acc = 0.0
                     for a in range(3 * nt):
                         acc += Jac[a, r] * Jac[a, c]
+                    if nact > 0:
+                        for a in range(ns):
+                            acc += Js[a, r] * Js[a, c]
                     H[r, c] = acc
                     H[c, r] = acc
                 H[r, r] += lam[r] + 0.5 * IK_BOUND_W * b2
@@ -646,6 +801,9 @@ def hand_ik(t, qb, targets, wts, theta_src, theta_scale, parents, offsets, dof_s
                 for f in range(nt):
                     for a in range(3):
                         fn += wts[i, f] * (targets[i, f, a] - P[tips[f], a]) ** 2
+                if use_seg:
+                    fn += _seg_resid(P, parents, tips, exk, kx0, kx1, ky0, ktop, kblack, wmidi, sws,
+                                     es, segj, segw)
                 for j in range(m):
                     k = idx[j]
                     fn += lam[j] * (qn[k] - qb[i, k]) ** 2
@@ -680,7 +838,7 @@ def hand_ik(t, qb, targets, wts, theta_src, theta_scale, parents, offsets, dof_s
 
 
 # --------------------------------------------------------- compiled via-point search
-@njit(cache=True, fastmath=True)
+@njit(cache=True)
 def _approach_cost(H, phi, kind, t_from, t_to, bed, top_prev, v, ax, ay, exa, exb, h_end, ts, b,
                    qb, Jp, lo, hi, relaxed, pscale, kx0, kx1, ky0, ktop, kblack, w_post, w_acc,
                    w_lim):
@@ -829,6 +987,7 @@ class HandTrajectory:
     lifts: dict[int, object] = field(default_factory=dict)   # finger -> C2 spline of the lift
     ik_lambda: float = 50.0
     ik_iters: int = 8
+    seg_w: float = SEG_W       # segment clearance weight in the hand IK (0: tips only)
     smooth: tuple | None = None    # (C2 spline of the smoothed IK deviation, IK columns)
 
     def base(self, t: np.ndarray) -> np.ndarray:
@@ -920,8 +1079,17 @@ class HandTrajectory:
         tgt = np.ascontiguousarray(np.stack([tg[f] for f in range(5)], axis=1))
         qc = np.clip(qb, self.arm.lo, self.arm.hi)
         w = np.ascontiguousarray(np.stack([self.tip_weight(f, t) for f in range(5)], axis=1))
+        ex = np.ascontiguousarray(np.stack(
+            [np.concatenate([self.open_keys(f, t), self.open_keys(f, t, EX_BEFORE_S)], axis=1)
+             for f in range(5)], axis=1))
+        # a fingertip on its key (or about to be) weighs more than its segments' clearance
+        ws = np.ascontiguousarray(np.stack(
+            [self.seg_w * (1.0 - (1.0 - SEG_W_CONTACT / max(self.seg_w, 1e-9))
+                           * self.contact(f, t)) for f in range(5)], axis=1))
+        ws[:, 0] = np.minimum(ws[:, 0], SEG_W_CONTACT)   # the thumb plays lying on its side
         q, r = hand_ik(t, qc, tgt, w, *self.kin.objective_args()[:10], col, lam, self.arm.lo,
-                       self.arm.hi, self.ik_iters, self._bound_margins(col, len(lam)))
+                       self.arm.hi, self.ik_iters, self._bound_margins(col, len(lam)), ex,
+                       *key_arrays(), white_midis(), ws)
         fixed = col < 0            # shoulder..forearm: the base's values, unclamped
         q[:, fixed] = qb[:, fixed]
         if clamp:
@@ -959,6 +1127,17 @@ class HandTrajectory:
         d_j = np.maximum(np.maximum(a[j] - t, t - z[j]), 0.0)
         return 1.0 - _minjerk(np.minimum(d_i, d_j) / guard)
 
+    def open_keys(self, f: int, t: np.ndarray, before: float = SEG_BEFORE_S) -> np.ndarray:
+        """(n, 2) the keys finger f's segments may enter at each time (-1: none): a key from
+        `before` its strike (the tip goes in first) until EX_AFTER_S after the tip is back
+        above it (consecutive keystrokes alternate between the two slots)."""
+        out = np.full((len(t), 2), -1, dtype=np.int64)
+        for i, e in enumerate(self.engagements.get(f, [])):
+            t_out = max(e.t_out, e.strike.release_s)
+            sel = (t >= e.strike.time_s - before) & (t <= t_out + EX_AFTER_S)
+            out[sel, i % 2] = e.strike.midi
+        return out
+
     def engaged(self, f: int, t: np.ndarray) -> np.ndarray:
         """The key finger f is in contact with at each time (-1: none): from its strike
         until the tip is back above the key."""
@@ -992,6 +1171,15 @@ class HandTrajectory:
 
 
 _KEYS: list = []
+_WHITE: list = []
+
+
+def white_midis() -> np.ndarray:
+    """MIDI numbers of the 52 white keys, left to right."""
+    if not _WHITE:
+        _WHITE.append(np.array([k.midi for k in standard_keyboard() if not k.black],
+                               dtype=np.int64))
+    return _WHITE[0]
 
 
 def key_arrays() -> tuple:
@@ -1299,12 +1487,53 @@ def smooth_hand(traj: HandTrajectory, t_end: float, rate: float = SMOOTH_RATE_HZ
     for f in range(5):
         for k in traj.chains[f][1]:
             owner[np.flatnonzero(ik == k)] = f
-    for f in range(-1, 5):         # the wrist (-1) goes with whichever finger is on a key
-        cols = np.flatnonzero(owner == f)
-        if len(cols):
-            cf = c[:, f] if f >= 0 else c.max(axis=1)
-            w = 1.0 + (SMOOTH_CONTACT_W - 1.0) * cf
-            out[:, cols] = _whittaker3(dev[:, cols], w, lam)
+    # where the smoothed motion puts a finger point into a key the IK kept it out of, the
+    # smoother is held to the IK there (SMOOTH_HOLD_W, SMOOTH_HOLD_N samples around) and run
+    # again for that finger (and the wrist)
+    arm = traj.arm
+    tip = arm.tips
+    dip = arm.parents[tip]
+    pip = arm.parents[dip]
+    ka = (*key_arrays(), white_midis())
+
+    def points(P, f):
+        return (P[:, tip[f]], P[:, dip[f]], P[:, pip[f]], 0.5 * (P[:, tip[f]] + P[:, dip[f]]))
+
+    ex = []
+    for f in range(5):
+        seg = np.ascontiguousarray(traj.open_keys(f, t))
+        ex.append((np.ascontiguousarray(traj.open_keys(f, t, EX_BEFORE_S)), seg, seg, seg))
+    Pi, _, _ = traj.kin.fk(np.clip(q, arm.lo, arm.hi))
+    di = [[seg_depths(np.ascontiguousarray(p), e, *ka) for p, e in zip(points(Pi, f), ex[f])]
+          for f in range(5)]
+    del Pi
+    extra = np.zeros((len(t), 5))
+    todo = set(range(-1, 5))
+    for rnd in range(SMOOTH_ROUNDS):
+        for f in sorted(todo):         # the wrist (-1) goes with whichever finger is on a key
+            cols = np.flatnonzero(owner == f)
+            if len(cols):
+                cf = c[:, f] if f >= 0 else c.max(axis=1)
+                w = 1.0 + (SMOOTH_CONTACT_W - 1.0) * cf
+                w = np.maximum(w, extra[:, f] if f >= 0 else extra.max(axis=1))
+                out[:, cols] = _whittaker3(dev[:, cols], w, lam)
+        if rnd == SMOOTH_ROUNDS - 1:
+            break
+        qs = qb.copy()
+        qs[:, ik] = np.clip(qb[:, ik] + out, arm.lo[ik], arm.hi[ik])
+        P, _, _ = traj.kin.fk(qs)
+        todo = set()
+        for f in range(5):
+            bad = np.zeros(len(t), bool)
+            for p, e, d_ik in zip(points(P, f), ex[f], di[f]):
+                ds = seg_depths(np.ascontiguousarray(p), e, *ka)
+                bad |= (ds > 0.5) & (ds > d_ik + 0.5)
+            if bad.any():
+                todo |= {f, -1}
+                hit = np.convolve(bad.astype(float), np.ones(2 * SMOOTH_HOLD_N + 1), "same") > 0
+                extra[hit, f] = np.maximum(extra[hit, f], SMOOTH_HOLD_W)
+        if not todo:
+            break
     traj.smooth = (make_interp_spline(t, out, k=3), col)
 
 
