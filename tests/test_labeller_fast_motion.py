@@ -91,7 +91,9 @@ def _jump(clean: Capture, side: str, frame: int, deg: float, shift) -> Capture:
 
 
 def test_a_hand_that_jumps_is_registered_again(model):
-    clean = _jump(hand_arm_capture(6.0, seed=21), "R_", 700, 12.0, (30.0, 12.0, 0.0))
+    # (20°, 50 mm: with the learned model's chain links of pass 4 the plain tracker
+    # follows a 12°, 30 mm jump alone — measured 100 % with and without re-registration)
+    clean = _jump(hand_arm_capture(6.0, seed=21), "R_", 700, 20.0, (50.0, 20.0, 0.0))
     fx = inject_faults(clean, seed=22, ghosts=0.5, swaps=0, fall_off=False)
     # a model whose speed limits allow such a move (a frame's reach is the search radius)
     fast = MarkerSet(model.markers, model.links, model.reference, model.clusters,
@@ -185,3 +187,52 @@ def test_model_from_a_system_capture_with_a_long_swap(model):
     assert {"R_HAND_D1", "R_HAND_D2", "R_HAND_D3"} <= set(hand)
     # the swapped frames (the marker 40 mm off) leave the link's tolerance as it was
     assert tolerance(ms) <= tolerance(clean_model) + 0.3
+
+
+# ------------------------------------------------------------------ learned links
+def test_learned_links_hold_every_marker_and_cover_their_range():
+    """Pass 4: every marker of a learned model keeps two near links (one leaves a
+    fingertip free on a sphere round its PIP), and a link's length is the middle of its
+    range, so its tolerance covers the distances the training capture shows."""
+    train = hand_arm_capture(12.0, seed=11)
+    ms = learn_model(train)
+    P, names = train.positions, train.names
+    med = np.nanmedian(np.linalg.norm(P[:, :, None] - P[:, None], axis=3), axis=0)
+    for i, n in enumerate(names):
+        if np.sort(med[i])[2] > 150.0:        # (a shoulder: no two partners that near)
+            continue
+        near = [l for l in ms.links if n in (l.a, l.b) and l.length_mm <= 150.0]
+        assert len(near) >= 2, n
+    for l in ms.links:
+        d = np.linalg.norm(P[:, names.index(l.a)] - P[:, names.index(l.b)], axis=1)
+        d = d[np.isfinite(d)]
+        inside = np.abs(d - l.length_mm) <= l.tolerance_mm
+        assert inside.mean() >= 0.99, (l.a, l.b)
+    nail = [l for l in ms.links if "R_INDEX_NAIL" in (l.a, l.b)]
+    assert any(("MCP" in l.a or "MCP" in l.b) for l in nail)     # the chain link to a knuckle
+
+
+# ------------------------------------------------------------------ chain fill
+def test_chain_fit_fills_a_finger_marker_from_its_neighbour():
+    """Pass 4: a finger marker's gap, its linked chain neighbour seen, is filled from the
+    fitted map neighbour place → its place (fill._Chains), far closer than by the
+    neighbour's displacement alone (measured: NAIL p95 10.6 → 2.0 mm)."""
+    from pianocg_plugins.labeller.fill import FillParams, fill_gaps
+    from pianocg_plugins.labeller.graph import model_arrays
+
+    cap = hand_arm_capture(8.0, seed=31)
+    ma = model_arrays(learn_model(cap))
+    P = cap.select(ma.names).positions
+    for name in ("R_INDEX_NAIL", "R_INDEX_PIP"):
+        m = ma.names.index(name)
+        cut = P.copy()
+        for s0 in range(100, len(P) - 100, 300):
+            cut[s0:s0 + 60, m] = np.nan
+        gap = np.isnan(cut[:, m, 0])
+        err = {}
+        for on in (False, True):
+            out, filled, _, _ = fill_gaps(ma, cut, cap.rate, FillParams(chain_fit=on))
+            assert filled[gap, m].all()
+            err[on] = np.linalg.norm(out[gap, m] - P[gap, m], axis=1)
+        assert np.quantile(err[True], 0.95) <= 4.0, name
+        assert err[True].mean() < err[False].mean(), name

@@ -40,6 +40,7 @@ class FillParams:
     max_spline_gap: int = 24    # longest gap filled by a plain spline (no anchor seen)
     link_pull: float = 1.0      # weight of the interpolated point against the links
     unsupported_s: float = 0.1  # a frame this far from a gap's ends with no linked marker seen is left empty
+    chain_fit: bool = True      # fill a chain marker from its neighbour's place by a fitted linear map (_Chains)
 
 
 class _Poses:
@@ -190,6 +191,65 @@ def _carry(ma: ModelArrays, m: int, frames: np.ndarray, f0: int, f1: int, loc: n
     return out, carried
 
 
+class _Chains:
+    """Per marker off its anchor cluster, its place in the anchor's frame as a linear
+    function of one linked chain neighbour's place there (a NAIL from its PIP: a
+    finger flexes in one plane, its joints coupled, so the tip's place follows the
+    PIP's far more closely than a shift by the PIP's displacement does), fitted by
+    least squares on the capture's own labelled frames (trimmed once). The neighbour
+    with the smallest residual is kept; none where fewer than `min_frames` frames or
+    the residual is over `max_rms_mm`."""
+
+    def __init__(self, ma: ModelArrays, src: np.ndarray, present: np.ndarray, poses: "_Poses",
+                 min_frames: int = 200, max_rms_mm: float = 6.0, shift_share: float = 0.5) -> None:
+        self.fit: dict[int, tuple[int, np.ndarray, float]] = {}
+        for m in range(ma.n):
+            a = ma.anchor[m]
+            if a < 0 or ma.cluster_of[m] == a or ma.is_key[m]:
+                continue
+            R, t, ok = poses.R[a], poses.t[a], poses.ok[a]
+            best = None
+            for o, _ in ma.neighbours(m):
+                if ma.cluster_of[o] == a or ma.is_key[o]:
+                    continue
+                fr = np.flatnonzero(ok & present[:, m] & present[:, o])
+                if len(fr) < min_frames:
+                    continue
+                fr = fr[:: max(1, len(fr) // 4000)]
+                um = _to_local(R[fr], t[fr], src[fr, m])
+                uo = _to_local(R[fr], t[fr], src[fr, o])
+                X = np.concatenate([uo, np.ones((len(fr), 1))], axis=1)
+                A = np.linalg.lstsq(X, um, rcond=None)[0]
+                r = np.linalg.norm(X @ A - um, axis=1)
+                keep = r <= max(3.0 * np.median(r), 2.0)     # the system's swaps, strays
+                if keep.sum() < min_frames // 2:
+                    continue
+                A = np.linalg.lstsq(X[keep], um[keep], rcond=None)[0]
+                rms = float(np.sqrt(np.mean(np.sum((X[keep] @ A - um[keep]) ** 2, axis=1))))
+                # kept only where it beats the plain shift by the neighbour's motion
+                # (what `_carry` does) clearly: measured, on fingers whose tips move
+                # freely of their PIPs a weak fit made the fills worse
+                dv = um[keep] - uo[keep]
+                shift = float(np.sqrt(np.mean(np.sum((dv - dv.mean(axis=0)) ** 2, axis=1))))
+                if rms > shift_share * shift:
+                    continue
+                if rms <= max_rms_mm and (best is None or rms < best[2]):
+                    best = (o, A, rms)
+            if best is not None:
+                self.fit[m] = best
+
+    def predict(self, m: int, R: np.ndarray, t: np.ndarray, frames: np.ndarray, src: np.ndarray,
+                present: np.ndarray):
+        """(places n × 3 in the anchor's frame, valid n) for marker m over `frames`."""
+        o, A, _ = self.fit[m]
+        ok = present[frames, o]
+        out = np.full((len(frames), 3), np.nan)
+        if ok.any():
+            uo = _to_local(R[ok], t[ok], src[frames[ok], o])
+            out[ok] = np.concatenate([uo, np.ones((int(ok.sum()), 1))], axis=1) @ A
+        return out, ok
+
+
 def fill_gaps(ma: ModelArrays, pos: np.ndarray, rate: float, params: FillParams | None = None,
               inplace: bool = False):
     """Returns (positions, filled mask, fills [{marker, start, end, method}],
@@ -205,6 +265,7 @@ def fill_gaps(ma: ModelArrays, pos: np.ndarray, rate: float, params: FillParams 
     gaps: list[dict] = []
     present = ~np.isnan(src).any(axis=2)
     poses = _Poses(ma, src)
+    chains = _Chains(ma, src, present, poses) if params.chain_fit else None
     for m in range(M):
         if not present[:, m].any():
             gaps.append({"marker": ma.names[m], "start": 0, "end": F - 1, "why": "never seen"})
@@ -253,6 +314,19 @@ def fill_gaps(ma: ModelArrays, pos: np.ndarray, rate: float, params: FillParams 
                     Ri, ti_ = R[inner], t[inner]
                     loc, carried = _carry(ma, m, frames, f0, f1, loc, lo[f0], lo[f1], Ri, ti_, poses(a_c, np.array([f0, f1])),
                                           src, present)
+                    if chains is not None and m in chains.fit:
+                        # the chain fit where its neighbour is seen, its residuals at
+                        # the gap's two ends carried across (blended by time)
+                        pe, oke2 = chains.predict(m, *poses(a_c, np.array([f0, f1]))[:2], np.array([f0, f1]),
+                                                  src, present)
+                        pc, okc = chains.predict(m, Ri, ti_, frames, src, present)
+                        if okc.any() and oke2.any():
+                            r0 = lo[f0] - pe[0] if oke2[0] else lo[f1] - pe[1]
+                            r1 = lo[f1] - pe[1] if oke2[1] else r0
+                            w = ((frames - f0) / (f1 - f0))[:, None]
+                            loc = np.array(loc, dtype=float, copy=True)
+                            loc[okc] = pc[okc] + ((1 - w) * r0 + w * r1)[okc]
+                            carried = carried | okc
                     guess = _to_world(Ri, ti_, loc)
                     # a frame far from both ends with no linked marker seen: nothing
                     # supports a position there (a guess would be the interpolation
@@ -276,9 +350,13 @@ def fill_gaps(ma: ModelArrays, pos: np.ndarray, rate: float, params: FillParams 
                     done[:] = True
                     method = method + " + spline" if method else "spline"
             filled[frames[done], m] = True
-            for a, b in true_runs(done):
+            # (most gaps are filled whole or not at all: no runs to look for)
+            n_done = int(done.sum())
+            runs_done = [(0, n - 1)] if n_done == n else [] if n_done == 0 else true_runs(done)
+            runs_left = [] if n_done == n else [(0, n - 1)] if n_done == 0 else true_runs(~done)
+            for a, b in runs_done:
                 fills.append({"marker": ma.names[m], "start": s + a, "end": s + b, "method": method})
-            for a, b in true_runs(~done):
+            for a, b in runs_left:
                 why = ("longer than the longest fillable gap" if n > params.max_gap else
                        "at the capture's start or end" if not interior else "no cluster or anchor seen")
                 gaps.append({"marker": ma.names[m], "start": s + a, "end": s + b, "why": why})

@@ -37,7 +37,8 @@ MAX_FRAMES = 6000
 
 def learn_model(cap: Capture, frames: tuple[int, int] | None = None, link_mm: float = 6.0,
                 link_rel: float = 0.06, rigid_std_mm: float = 0.35, name: str = "",
-                local_links: int = 3, local_rel: float = 0.3, local_mm: float = 15.0) -> MarkerSet:
+                local_links: int = 3, local_rel: float = 0.3, local_mm: float = 15.0,
+                min_links: int = 2, wide_rel: float = 0.7, wide_mm: float = 150.0) -> MarkerSet:
     """A `MarkerSet` learned from a labelled capture (see module docstring)."""
     src = cap.source or None
     names = [n for n in cap.names if not n.startswith("*")]
@@ -61,6 +62,7 @@ def learn_model(cap: Capture, frames: tuple[int, int] | None = None, link_mm: fl
     if empty:
         raise InputError(src, f"markers never seen in the capture: {', '.join(empty[:5])}")
     M = len(names)
+    is_key = np.array([n.upper().startswith("KEY_") for n in names], dtype=bool)
     stride = max(1, P.shape[0] // MAX_FRAMES)
     Q = P[::stride]
     # per-marker noise from second differences (robust to the motion itself)
@@ -70,6 +72,7 @@ def learn_model(cap: Capture, frames: tuple[int, int] | None = None, link_mm: fl
     # pair statistics
     iu, ju = np.triu_indices(M, 1)
     med = np.full(len(iu), np.nan)
+    mid_ = np.full(len(iu), np.nan)
     rng_ = np.full(len(iu), np.inf)
     std = np.full(len(iu), np.inf)
     count = np.zeros(len(iu), dtype=int)
@@ -83,10 +86,12 @@ def learn_model(cap: Capture, frames: tuple[int, int] | None = None, link_mm: fl
             d[np.abs(d - mid) > 1.5 * (q95 - q05) + 2.0] = np.nan
             lo, mid, hi = np.nanquantile(d, [0.005, 0.5, 0.995], axis=0)
             med[k0:k0 + 256] = mid
+            mid_[k0:k0 + 256] = 0.5 * (lo + hi)
             rng_[k0:k0 + 256] = hi - lo
             std[k0:k0 + 256] = np.nanstd(d, axis=0)
         count[k0:k0 + 256] = (~np.isnan(d)).sum(axis=0)
-    enough = count >= max(10, 0.2 * Q.shape[0])
+    # (no pair with a key marker: see below)
+    enough = (count >= max(10, 0.2 * Q.shape[0])) & ~(is_key[iu] | is_key[ju])
     rel = np.where(enough & (med > 0), rng_ / np.maximum(med, 1e-9), np.inf)
     stable = enough & (((rng_ <= link_mm) & (rel <= 0.3)) | ((rel <= link_rel) & (rng_ <= 3 * link_mm)))
     # spanning tree over relative range: no marker left without a link if one is usable
@@ -103,15 +108,60 @@ def learn_model(cap: Capture, frames: tuple[int, int] | None = None, link_mm: fl
         ks = np.flatnonzero(loose & ((iu == i) | (ju == i)))
         for k in ks[np.argsort(med[ks])][:local_links]:
             chosen.add(int(k))
+    # every marker keeps at least `min_links` near links: one link leaves a marker free
+    # on a sphere about its partner (a fingertip on its PIP alone is found anywhere
+    # round it). The extra link goes along the chain — to a partner of its partners
+    # (a NAIL's MCP through its PIP: ±20 mm, yet it holds the tip to its own finger;
+    # measured: without it the learned model lost 6 % of the fingertips, and with the
+    # least-varying partner of all instead, the hand's dorsum, two fingertips took
+    # each other's points), the least varying such partner; else any near partner.
+    near = np.zeros(len(iu), dtype=bool)
+    near[list(chosen)] = True
+    near &= med <= wide_mm
+    wide = enough & (rel <= wide_rel) & (med <= wide_mm)
+    for i in np.flatnonzero(~is_key):
+        mine = np.flatnonzero(near & ((iu == i) | (ju == i)))
+        need = min_links - len(mine)
+        if need <= 0:
+            continue
+        partners = set(np.where(iu[mine] == i, ju[mine], iu[mine]).tolist())
+        two: dict[int, float] = {}      # partner of a partner: the range of that link
+        for p in partners:
+            pk = np.flatnonzero(near & ((iu == p) | (ju == p)))
+            for k, q in zip(pk, np.where(iu[pk] == p, ju[pk], iu[pk])):
+                if q != i and q not in partners:
+                    two[int(q)] = min(two.get(int(q), np.inf), float(rng_[k]))
+        ks = np.flatnonzero(wide & ~near & ((iu == i) | (ju == i)))
+        other = np.where(iu[ks] == i, ju[ks], iu[ks])
+        on = np.isin(other, list(two))
+        # along the straightest chain: through the partner's tightest link (a middle
+        # NAIL's PIP is tied to its own MCP more tightly than to the index's)
+        chain = ks[on][np.argsort([two[int(q)] for q in other[on]], kind="stable")]
+        for pool in (chain, ks[np.argsort(rng_[ks])]):
+            pool = np.array([k for k in pool if not near[k]], dtype=int)
+            for k in pool[:need]:
+                chosen.add(int(k))
+                near[k] = True
+                need -= 1
+            if need <= 0:
+                break
     links = []
     for k in sorted(chosen):
         a, b = int(iu[k]), int(ju[k])
+        if is_key[a] or is_key[b]:
+            # a key marker is fixed to the piano: its distance to a still marker (a
+            # shoulder, another key) is stable only while the key is up — such a link
+            # is false during every keystroke; the tracker holds a key marker to its
+            # key's line of travel instead
+            continue
+        # the link's length is the middle of its observed range, not the median: a
+        # finger's links spend most time near one end (measured: a NAIL–PIP median
+        # 2 mm from the top of its range made the learned tolerance reject fingertips)
         tol = 0.5 * rng_[k] * 1.25 + 2.0 * np.hypot(noise[a], noise[b]) + 0.5
-        links.append(Link(names[a], names[b], float(med[k]), float(tol)))
+        links.append(Link(names[a], names[b], float(mid_[k]), float(tol)))
     # rigid clusters: noise-corrected distance spread
     var_true = std ** 2 - (noise[iu] ** 2 + noise[ju] ** 2)
     rigid = enough & (np.sqrt(np.maximum(var_true, 0.0)) <= rigid_std_mm) & (med < 400.0)
-    is_key = np.array([n.upper().startswith("KEY_") for n in names], dtype=bool)
     # keys are fixed to the piano, not a rigid body: two keys never pressed together
     # keep their distance, yet each moves alone
     rigid &= ~(is_key[iu] | is_key[ju])
@@ -140,8 +190,15 @@ def learn_model(cap: Capture, frames: tuple[int, int] | None = None, link_mm: fl
     key_markers = [n for n in names if n.upper().startswith("KEY_")]
     for i in np.flatnonzero(is_key):
         # a key marker's reference is its key at rest: the top of its travel
+        # (robustly: the system's labels put other points on a key marker at times —
+        # a fingertip above the key — so the top of all its heights is no rest pose;
+        # a key is up most of the time: its median place, then the top of the points
+        # on its line of travel near it)
         z = P[pres[:, i], i]
-        rest = z[z[:, 2] >= np.quantile(z[:, 2], 0.99) - 1.0]
+        med = np.median(z, axis=0)
+        on = (np.linalg.norm(z[:, :2] - med[:2], axis=1) <= 3.0) & (np.abs(z[:, 2] - med[2]) <= KEY_DIP_MM + 3.0)
+        z = z[on] if on.sum() >= 3 else z
+        rest = z[z[:, 2] >= np.quantile(z[:, 2], 0.9) - 1.0]
         ref[names[i]] = np.median(rest, axis=0)
     ms = MarkerSet(markers, links, ref, [[names[i] for i in c] for c in clusters], speeds,
                    key_markers, name or "learned")

@@ -304,9 +304,14 @@ def snap_fills(positions: np.ndarray, pos: np.ndarray, filled: np.ndarray, slot_
         snapped[f, m] = True
     filled &= ~snapped
     out = []
+    col = {n: i for i, n in enumerate(names)}
     for fl in fills:
-        m = names.index(fl["marker"])
-        for a, b in true_runs(filled[fl["start"]:fl["end"] + 1, m]):
+        m = col[fl["marker"]]
+        run = filled[fl["start"]:fl["end"] + 1, m]
+        if run.all():            # (most fills: nothing snapped)
+            out.append(fl)
+            continue
+        for a, b in true_runs(run):
             out.append({**fl, "start": fl["start"] + a, "end": fl["start"] + b})
     return pos, filled, slot_in, out
 
