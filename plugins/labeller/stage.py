@@ -63,7 +63,7 @@ class Labeller(Stage):
 
     name = "labeller"
     title = "Label and repair an optical capture with the marker-set model"
-    version = "3"  # 3: jump re-registration, key travel gating, numba assignment
+    version = "4"  # 4: chain fill, learned models without key links
     inputs = ("markerset",)
     optional_inputs = ("raw_capture", "system_capture")
     outputs = ("labelled",)
