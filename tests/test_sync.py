@@ -449,3 +449,73 @@ def test_keystroke_times_follow_the_captures_first_frame(hand_take):
     assert max(abs(r["synced_time_s"] - r["onset_s"]) for r in rows) * HAND_RATE < 0.1
     again, _, _ = event_times(res.outputs["synced"], events)
     assert np.max(np.abs(again - (times + 0.5))) * HAND_RATE <= 1.0
+
+
+def test_jitter_before_a_chord_key_does_not_start_the_chord_early(hand_take):
+    # a key of a chord reads 1.5 mm low two frames before it moves, then a filled
+    # sample, then back at rest: marker noise, not the key's descent (a key goes down
+    # monotonically), so the chord's time comes from the keys' real descents
+    events, times = hand_take
+    cap, _ = make_hand_take(events, times)
+    i = 3  # (60, 64, 67)
+    j = cap.index("KEY_64")
+    t0 = times[i] + 0.004  # KEY_64 is the chord's second key
+    a = int(np.ceil(t0 * HAND_RATE))  # first frame after its onset
+    pos = cap.positions.copy()
+    filled = np.zeros(cap.positions.shape[:2], dtype=bool)
+    rest = standard_keyboard()[64].top_z
+    pos[a - 3, j, 2] = rest - 1.5
+    pos[a - 2, j, 2] = rest - 1.0
+    filled[a - 2, j] = True
+    pos[a - 1, j, 2] = rest - 0.9
+    det, extras, d = event_times(Capture(pos, cap.names, HAND_RATE, filled=filled), events)
+    assert not extras
+    assert abs(det[i] - times[i]) * HAND_RATE < 0.5
+    s = [k for k in d.strokes if k.midi == 64 and abs(k.time_s - t0) < 0.1][0]
+    assert abs(s.time_s - t0) * HAND_RATE < 0.5
+
+
+def test_fill_over_the_descent_is_bracketed_by_the_measured_samples(hand_take):
+    # the labeller filled the key marker from just before the onset until the key was
+    # at the bottom, and the last measured rest sample reads 0.9 mm low: the onset lies
+    # between that sample and the time the take's descent curve needs to get the key
+    # to the depth of the first measured down sample
+    events, times = hand_take
+    cap, _ = make_hand_take(events, times)
+    keys = [n for n in cap.names if n.startswith("KEY_")]
+    cap = cap.select(keys)  # no fingertips: the key marker alone
+    i = 7  # (71,)
+    j = cap.index("KEY_71")
+    a = int(np.ceil(times[i] * HAND_RATE))
+    pos = cap.positions.copy()
+    filled = np.zeros(cap.positions.shape[:2], dtype=bool)
+    rest = pos[a - 4, j, 2]
+    pos[a - 2, j, 2] = rest - 0.9
+    pos[a - 1:a + 3, j, 2] = np.linspace(rest - 0.9, pos[a + 3, j, 2], 6)[1:-1]
+    filled[a - 1:a + 3, j] = True
+    det, extras, d = event_times(Capture(pos, cap.names, HAND_RATE, filled=filled), events)
+    assert not extras and np.isfinite(det).all()
+    s = [k for k in d.strokes if k.midi == 71][0]
+    assert s.source == "key+curve" and s.uncertain_s > 0
+    assert abs(det[i] - times[i]) * HAND_RATE < 1.0
+    assert abs(s.time_s - times[i]) <= s.uncertain_s + 0.5 / HAND_RATE
+
+
+def test_nail_at_the_edge_of_a_black_key_still_presses_it(hand_take):
+    # the key marker of a black key is unseen over its whole press and the pressing
+    # finger's nail marker sits a little beside the key's footprint (the pad is wider
+    # than the nail): the fingertip fallback still finds the press
+    events, times = hand_take
+    cap, _ = make_hand_take(events, times)
+    kb = standard_keyboard()
+    i = 6  # (61, 66): KEY_61 pressed by nail (2 * 6) % 10
+    pos = cap.positions.copy()
+    f0 = int(times[i] * HAND_RATE)
+    pos[f0 - 3:f0 + 25, cap.index("KEY_61")] = np.nan
+    w = slice(f0 - 12, f0 + 27)
+    pos[w, cap.index(FINGER_NAILS[2]), 0] = kb[61].x0 - 0.8
+    det, extras, d = event_times(Capture(pos, cap.names, HAND_RATE), events)
+    assert not extras
+    s = [k for k in d.strokes if k.midi == 61 and abs(k.time_s - times[i]) < 0.1]
+    assert s and s[0].source == FINGER_NAILS[2]
+    assert abs(det[i] - times[i]) * HAND_RATE < 1.0

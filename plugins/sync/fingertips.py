@@ -5,9 +5,11 @@ nail marker over a key crosses a fixed *contact height* above the key top at the
 That height depends on the finger (marker on the nail, pad thickness): it is calibrated
 from the take itself, as the median height above the key rest of the nail that was over
 a key at the keystrokes the key markers timed; `default_height_mm` serves where no such
-keystroke exists. A press is a run of frames where a nail over the key is more than
-`threshold_mm` below that contact height for at least `min_down_s`; its onset is where
-that nail came down through the contact height (interpolated between frames).
+keystroke exists. A nail counts as over a key up to `SIDE_MARGIN_MM` beside its
+footprint (the pad is wider than the nail marker). A press is a run of frames where a
+nail over the key is more than `threshold_mm` below that contact height for at least
+`min_down_s`; its onset is where that nail came down through the contact height
+(interpolated between frames).
 """
 
 from __future__ import annotations
@@ -53,10 +55,17 @@ def nail_tracks(capture: Capture, extra: dict[str, np.ndarray] | None = None
     return names, pos
 
 
-def _over(pos: np.ndarray, midi: int, offset: np.ndarray) -> np.ndarray:
+#: how far beside a key's footprint (across the keys) a nail may be and still press it:
+#: the nail marker sits on the finger's midline, the pad is wider, so a finger playing a
+#: key near its edge has its nail marker a millimetre or two over the neighbour
+SIDE_MARGIN_MM = 2.0
+
+
+def _over(pos: np.ndarray, midi: int, offset: np.ndarray,
+          margin_mm: float = 0.0) -> np.ndarray:
     k = standard_keyboard()[midi]
     x, y = pos[..., 0] - offset[0], pos[..., 1] - offset[1]
-    return (x >= k.x0) & (x <= k.x1) & (y >= k.y0) & (y <= k.y1)
+    return ((x >= k.x0 - margin_mm) & (x <= k.x1 + margin_mm) & (y >= k.y0) & (y <= k.y1))
 
 
 def calibrate_contact(capture: Capture, onsets: list[tuple[int, float, float]],
@@ -102,7 +111,10 @@ def tip_presses(capture: Capture, midi: int, rest_z: float, offset: np.ndarray,
         return []
     base = contact.get("*", default_height_mm)
     h = np.array([contact.get(n, base) for n in names])
-    over = _over(pos, midi, offset)
+    # the side margin for the named nails; a key column's stray points ("KEY_…?")
+    # may be ghosts beside the key, so they must be over it
+    margin = np.array([0.0 if n.endswith("?") else SIDE_MARGIN_MM for n in names])
+    over = _over(pos, midi, offset, margin[None, :])
     # how far each nail over the key is below its contact height
     below = np.where(over, rest_z + h[None, :] - pos[..., 2], -np.inf)
     below = np.where(np.isfinite(pos[..., 2]), below, -np.inf)

@@ -6,17 +6,20 @@ not used. A keystroke is then a run of validated heights more than `threshold_mm
 the rest height, lasting at least `min_down_s`, whose descent looks like a key's (the
 depression does not fall back on the way down). Its time is the instant the key leaves
 its rest position (the fingertip meets the key top at the onset, then presses it down),
-estimated below the frame period. A key slows down as it nears the key bed, so a line
-through the descent starts it too early: the take's own median descent curve
-(depression over depth against time since onset, built from the line fits of the fully
-seen descents, then refined once) is fitted to the earliest sample on the way down; the
-line serves where the take has too few presses to build the curve.
+estimated below the frame period. A key goes down monotonically, so a descent sample
+deeper than a later one is marker noise and is not used to time it. A key slows down
+as it nears the key bed, so a line through the descent starts it too early: the take's
+own median descent curve (depression over depth against time since onset, built from
+the line fits of the fully seen descents, then refined once) is fitted to the earliest
+sample on the way down; the line serves where the take has too few presses to build
+the curve.
 
 Where the departure from rest itself was not seen (a gap just before the key went
 down), the curve times it from a sample early on the descent if there is one, else the
 fingertip over the key crossing its contact height if a nail saw it, else the middle of
-the window the onset must lie in (after the last rest sample, early enough to reach the
-first depth seen); such a keystroke carries that window's half-width as `uncertain_s`.
+the window the onset must lie in (after the last sample within a tenth of the depth of
+rest, early enough to reach the depth of the first measured down sample); such a
+keystroke carries that window's half-width as `uncertain_s`.
 Where the key marker is missing or rejected over a whole press (or the key has no usable
 marker), the fingertips alone find it (`fingertips`): a nail over the key coming down
 through its contact height while the key marker is not seen resting.
@@ -143,10 +146,24 @@ def _presses(z: np.ndarray, rest: float, rate: float, threshold_mm: float, min_d
         if len(d) >= 2 and np.max(np.maximum.accumulate(d) - d) > fallback_tol_mm:
             bad += 1
             continue
-        descent = tuple((int(f), float(v)) for f, v in zip(seg, d) if low < v)
+        descent = _monotone_descent([(int(f), float(v)) for f, v in zip(seg, d) if low < v])
         start_f = _descent_start(dep_obs, s, threshold_mm, last_rest, low)
         out.append(_Press(s, e, start_f, float(np.nanmax(dep_obs[s:e])), last_rest, descent))
     return out, bad
+
+
+def _monotone_descent(samples: list[tuple[int, float]]) -> tuple[tuple[int, float], ...]:
+    """The samples of a descent that a key's monotone way down allows: a sample deeper
+    than a later one is noise (a marker jitter of a millimetre just before the key
+    moves would otherwise start the key a frame or two early), so only the samples no
+    deeper than every later sample are kept."""
+    out: list[tuple[int, float]] = []
+    floor = np.inf
+    for f, v in reversed(samples):
+        if v <= floor:
+            out.append((f, v))
+            floor = v
+    return tuple(reversed(out))
 
 
 def _descent_start(dep: np.ndarray, first_down: int, threshold_mm: float,
@@ -276,12 +293,16 @@ def _onset(p: _Press, curve: _DescentCurve) -> tuple[float, str, float]:
     if np.isfinite(p.start_f):
         return (f if np.isfinite(f) else p.start_f), "key", 0.0
     if not np.isfinite(f) and p.last_rest >= 0 and p.descent:
-        # the first sample seen is already near the bottom: the onset lies between the
-        # last rest sample and the time the curve needs to get that deep; take the middle
-        seen = p.descent[0][0]
-        need = curve.time_to(0.9) if curve.ok else 1.0
-        hi = max(float(p.last_rest), seen - need)
-        return 0.5 * (p.last_rest + hi), "key+curve", 0.5 * (hi - p.last_rest)
+        # the first sample seen down is already near the bottom: the onset lies between
+        # the last sample seen (nearly) at rest and the time the curve needs to get that
+        # deep; take the middle. Samples within a tenth of the depth are still at rest
+        # (marker noise), not the first one down.
+        deep = [(fr, v) for fr, v in p.descent if v > 0.1 * p.depth]
+        lo = float(max([p.last_rest] + [fr for fr, v in p.descent if v <= 0.1 * p.depth]))
+        seen, v = deep[0] if deep else p.descent[0]
+        need = curve.time_to(min(0.9, v / p.depth)) if curve.ok else 1.0
+        hi = max(lo, seen - need)
+        return 0.5 * (lo + hi), "key+curve", 0.5 * (hi - lo)
     return f, "key+curve", 0.0
 
 

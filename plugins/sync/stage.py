@@ -53,7 +53,7 @@ class Sync(Stage):
 
     name = "sync"
     title = "Sync motion to audio"
-    version = "3"
+    version = "4"
     inputs = ("labelled", "onsets", "score")
     optional_inputs = ("audio",)
     outputs = ("synced",)
