@@ -19,6 +19,7 @@ Figures printed:
   and the system capture against the truth, the system's swaps repaired, fill error.
 
     .venv/bin/python benchmarks/labeller.py [SESSIONS_ROOT]
+    .venv/bin/python benchmarks/labeller.py --long     # only the 5-minute speed section
 """
 
 from __future__ import annotations
@@ -147,6 +148,11 @@ def main() -> None:
     label_capture(inject_faults(warm, seed=98).raw, ms)   # numba compile, not timed
     print(f"model (learned from a 30 s take): {len(ms.markers)} markers, {len(ms.links)} links, "
           f"{len(ms.clusters)} clusters")
+    args = [a for a in sys.argv[1:] if a != "--long"]
+    if "--long" in sys.argv[1:]:
+        long_section(ms, runs=3)
+        print(f"benchmark wall time {time.perf_counter() - t0:.0f} s")
+        return
     rows = []
     for i, (seed, tempo, leaps) in enumerate([(5, 4.0, 0.4), (7, 7.0, 0.8), (9, 5.0, 1.2)]):
         clean = hand_arm_capture(60.0, seed=seed, tempo=tempo, leaps_per_s=leaps)
@@ -158,7 +164,14 @@ def main() -> None:
     rows.append(run_case("full body (another marker set)", body, bms, 105))
     acc = np.array([r["acc"] for r in rows[:3]])
     print(f"hand-arm accuracy over takes: min {acc.min() * 100:.3f}%  (target ≥ 99.5%)")
-    # speed: 5 minutes at 240 Hz, 50 markers (both hands and wrists, no upper arms)
+    long_section(ms)
+    labeller_sessions.main(root=Path(args[0]) if args else None)
+    print(f"benchmark wall time {time.perf_counter() - t0:.0f} s")
+
+
+def long_capture(ms):
+    """The 5-minute 240 Hz 50-marker case: (clean capture, its model, injected faults):
+    both hands and wrists, no upper arms."""
     long = hand_arm_capture(300.0, seed=13)
     keep = [n for n in long.names if not n.endswith(("SHOULDER", "ELBOW", "_FOREARM"))]
     long = long.select(keep)
@@ -167,11 +180,16 @@ def main() -> None:
                        {k: v for k, v in ms.reference.items() if k in keep},
                        [[n for n in c if n in keep] for c in ms.clusters], ms.max_speed_mm_s)
     fx = inject_faults(long, seed=14)
+    return long, lms, fx
+
+
+def long_section(ms, runs: int = 2) -> None:
+    long, lms, fx = long_capture(ms)
     ti = [long.names.index(n) for n in lms.names]
-    # both twice, interleaved, the better time of each (the machine is shared: one run
-    # of either can be slowed by other work)
+    # both `runs` times, interleaved, the better time of each (the machine is shared:
+    # one run of either can be slowed by other work)
     t_long = t_nv = np.inf
-    for _ in range(2):
+    for _ in range(runs):
         t = time.perf_counter()
         nv = naive_track(fx.raw, lms.names, fx.measured[0, ti])
         t_nv = min(t_nv, time.perf_counter() - t)
@@ -187,9 +205,7 @@ def main() -> None:
           f"swaps + fill {rep['solve_s'] - rep['track_s'] - rep['relabel_s']:.1f} s")
     print(f"  naive on the same: {t_nv:.1f} s = {long.n_frames / t_nv:.0f} frames/s, accuracy "
           f"{sn['accuracy'] * 100:.3f}%; speed ratio ours/naive = {t_nv / t_long:.2f}× as fast "
-          f"(target ≥ 1; best of 2 runs each)")
-    labeller_sessions.main(root=Path(sys.argv[1]) if len(sys.argv) > 1 else None)
-    print(f"benchmark wall time {time.perf_counter() - t0:.0f} s")
+          f"(target ≥ 1; best of {runs} runs each)")
 
 
 if __name__ == "__main__":

@@ -86,14 +86,36 @@ def _link_correct(ma: ModelArrays, m: int, frames: np.ndarray, guess: np.ndarray
     nbs = ma.neighbours(m)
     if not nbs:
         return guess
-    Xn = np.ascontiguousarray(pos[frames][:, [o for o, _ in nbs]])       # n × k × 3
+    # only the linked markers' columns gathered (not every marker of those frames);
+    # the kernel reads a point only where it is seen, so NaNs can stay
+    Xn = pos[frames[:, None], np.array([o for o, _ in nbs])[None, :]]      # n × k × 3
     ok = ~np.isnan(Xn).any(axis=2)
     if not ok.any():
         return guess
-    L = np.array([ma.llen[k] for _, k in nbs])
-    tol = np.array([ma.ltol[k] for _, k in nbs])
-    return _gauss_newton(np.ascontiguousarray(guess, dtype=float), np.nan_to_num(Xn), ok, L, tol,
+    L = ma.llen[[k for _, k in nbs]].astype(float)
+    tol = ma.ltol[[k for _, k in nbs]].astype(float)
+    return _gauss_newton(np.ascontiguousarray(guess, dtype=float), Xn, ok, L, tol,
                          float(pull), int(iters), float(reach))
+
+
+@nb.njit(cache=True)
+def _solve3(H, g):
+    """H⁻¹ g for a 3 × 3 symmetric positive-definite H (Cholesky, no allocation but
+    the result: `np.linalg.solve` costs a LAPACK call and copies per step)."""
+    l00 = np.sqrt(H[0, 0])
+    l10 = H[1, 0] / l00
+    l20 = H[2, 0] / l00
+    l11 = np.sqrt(H[1, 1] - l10 * l10)
+    l21 = (H[2, 1] - l20 * l10) / l11
+    l22 = np.sqrt(H[2, 2] - l20 * l20 - l21 * l21)
+    y0 = g[0] / l00
+    y1 = (g[1] - l10 * y0) / l11
+    y2 = (g[2] - l20 * y0 - l21 * y1) / l22
+    out = np.empty(3)
+    out[2] = y2 / l22
+    out[1] = (y1 - l21 * out[2]) / l11
+    out[0] = (y0 - l10 * out[1] - l20 * out[2]) / l00
+    return out
 
 
 @nb.njit(cache=True)
@@ -128,7 +150,7 @@ def _gauss_newton(guess, Xn, ok, L, tol, pull, iters, reach):
                     g[i] += w * r * J[i]
                     for j in range(3):
                         H[i, j] += w * J[i] * J[j]
-            step = np.linalg.solve(H, g)
+            step = _solve3(H, g)
             sn = np.sqrt(step[0] ** 2 + step[1] ** 2 + step[2] ** 2)
             sc = min(1.0, 5.0 / max(sn, 1e-12))
             on2 = 0.0
@@ -160,34 +182,60 @@ def _carry(ma: ModelArrays, m: int, frames: np.ndarray, f0: int, f1: int, loc: n
     Re, te, oke = ends
     if not oke.all():
         return loc, carried
+    nb_o = np.array([o for o, _ in nbs], dtype=np.int64)
+    nb_w = np.array([1.0 / max(ma.llen[k], 5.0) for _, k in nbs])
+    return _carry_core(frames, int(f0), int(f1), np.ascontiguousarray(loc, dtype=float), l0, l1, R, t, Re, te,
+                       src, present, nb_o, nb_w)
+
+
+@nb.njit(cache=True)
+def _carry_core(frames, f0, f1, loc, l0, l1, R, t, Re, te, src, present, nb_o, nb_w):
+    """`_carry`'s per-gap work in one loop (was a dozen small numpy arrays per gap):
+    (places n × 3, carried n)."""
+    n = frames.shape[0]
     acc = np.zeros((n, 2, 3))
     wsum = np.zeros((n, 2))
-    K = len(nbs)
-    lo_f = np.full((n, K, 3), np.nan)
-    lo_e = np.full((2, K, 3), np.nan)
-    for q, (o, k) in enumerate(nbs):
-        seen = present[frames, o]
-        if not seen.any():
-            continue
-        lo_f[seen, q] = _to_local(R[seen], t[seen], src[frames[seen], o])
-        w = 1.0 / max(ma.llen[k], 5.0)
-        for j, fe in enumerate((f0, f1)):
+    lo = np.empty(3)
+    le = np.empty((2, 3))
+    for q in range(nb_o.shape[0]):
+        o = nb_o[q]
+        w = nb_w[q]
+        have_e = np.zeros(2, dtype=np.bool_)
+        for j in range(2):
+            fe = f0 if j == 0 else f1
             if not present[fe, o]:
                 continue
-            lo_e[j, q] = _to_local(Re[j:j + 1], te[j:j + 1], src[fe:fe + 1, o])[0]
-            acc[seen, j] += w * (lo_f[seen, q] - lo_e[j, q])
-            wsum[seen, j] += w
-    have = wsum > 0
-    a = ((frames - f0) / (f1 - f0))[:, None]
-    est = np.zeros((n, 2, 3))
-    est[:, 0] = l0 + acc[:, 0] / np.maximum(wsum[:, 0], 1e-12)[:, None]
-    est[:, 1] = l1 + acc[:, 1] / np.maximum(wsum[:, 1], 1e-12)[:, None]
-    w0 = np.where(have[:, 0], 1.0 - a[:, 0], 0.0)
-    w1 = np.where(have[:, 1], a[:, 0], 0.0)
-    tot = w0 + w1
-    carried = tot > 0
-    out = np.array(loc, dtype=float, copy=True)
-    out[carried] = (w0[carried, None] * est[carried, 0] + w1[carried, None] * est[carried, 1]) / tot[carried, None]
+            have_e[j] = True
+            for c in range(3):
+                le[j, c] = ((src[fe, o, 0] - te[j, 0]) * Re[j, 0, c] + (src[fe, o, 1] - te[j, 1]) * Re[j, 1, c]
+                            + (src[fe, o, 2] - te[j, 2]) * Re[j, 2, c])
+        if not (have_e[0] or have_e[1]):
+            continue
+        for i in range(n):
+            f = frames[i]
+            if not present[f, o]:
+                continue
+            for c in range(3):
+                lo[c] = ((src[f, o, 0] - t[i, 0]) * R[i, 0, c] + (src[f, o, 1] - t[i, 1]) * R[i, 1, c]
+                         + (src[f, o, 2] - t[i, 2]) * R[i, 2, c])
+            for j in range(2):
+                if have_e[j]:
+                    for c in range(3):
+                        acc[i, j, c] += w * (lo[c] - le[j, c])
+                    wsum[i, j] += w
+    out = loc.copy()
+    carried = np.zeros(n, dtype=np.bool_)
+    for i in range(n):
+        a = (frames[i] - f0) / (f1 - f0)
+        w0 = (1.0 - a) if wsum[i, 0] > 0 else 0.0
+        w1 = a if wsum[i, 1] > 0 else 0.0
+        tot = w0 + w1
+        if tot > 0:
+            carried[i] = True
+            for c in range(3):
+                e0 = l0[c] + acc[i, 0, c] / max(wsum[i, 0], 1e-12)
+                e1 = l1[c] + acc[i, 1, c] / max(wsum[i, 1], 1e-12)
+                out[i, c] = (w0 * e0 + w1 * e1) / tot
     return out, carried
 
 

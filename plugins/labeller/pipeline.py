@@ -291,17 +291,16 @@ def snap_fills(positions: np.ndarray, pos: np.ndarray, filled: np.ndarray, slot_
         best_d[k0:k0 + 4096] = d[np.arange(len(f)), c]
     ok = best_d <= snap_mm
     order = np.argsort(best_d[ok])
-    taken: set[tuple[int, int]] = set()
+    # nearest first, each point (frame, column) to the first filled point that wants it
+    # (np.unique's first occurrence in that order: a per-point loop was slow)
+    cand = np.flatnonzero(ok)[order]
+    key = fr[cand].astype(np.int64) * (S + 1) + best_c[cand]
+    cand = cand[np.sort(np.unique(key, return_index=True)[1])]
+    f, m, c = fr[cand], mk[cand], best_c[cand]
     snapped = np.zeros(filled.shape, dtype=bool)
-    for i in np.flatnonzero(ok)[order]:
-        key = (int(fr[i]), int(best_c[i]))
-        if key in taken:
-            continue
-        taken.add(key)
-        f, m, c = fr[i], mk[i], best_c[i]
-        pos[f, m] = positions[f, c]
-        slot_in[f, m] = c
-        snapped[f, m] = True
+    pos[f, m] = positions[f, c]
+    slot_in[f, m] = c
+    snapped[f, m] = True
     filled &= ~snapped
     out = []
     col = {n: i for i, n in enumerate(names)}

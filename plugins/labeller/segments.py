@@ -481,7 +481,7 @@ def _candidates(pos, M, pairs, li, lf, adj_ptr, adj_link, pose, pm, pa, lw, prm,
             cand, n = _segment_moves(pos, b, a, cum, ptr, rs, re, M, jump_cost, min_gain, cand, n, wcum)
     # 2. a marker's segment dropped (its points become left-overs): it loses its score
     for a in range(M):
-        if not active[a]:
+        if not active[a] or not _any_touch(ptr, rs, re, a, wcum):   # (no segment of a in the window)
             continue
         cum[0] = 0.0
         for f in range(F):
