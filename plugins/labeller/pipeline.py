@@ -222,13 +222,16 @@ def _label(cap: Capture, ms: MarkerSet, params: LabelParams | None, progress, pa
     measured = ~np.isnan(pos).any(axis=2)
     filled_pos, filled, fills, gaps = fill_gaps(ma, pos, rate, params.fill, inplace=True)
     if ma.is_key.any():
-        # a filled key marker stays on its key's line of travel
+        # a filled key marker stays on its key's line of travel (measured points keep
+        # what the cameras saw: their depth is what sync reads a keystroke from)
         k = np.flatnonzero(ma.is_key)
         travel = params.track.key_travel_mm or ma.key_travel_mm
         ref = ma.reference[k]
         fk = filled_pos[:, k]
-        fk[:, :, :2] = np.where(np.isnan(fk[:, :, :2]), np.nan, ref[None, :, :2])
-        fk[:, :, 2] = np.clip(fk[:, :, 2], ref[None, :, 2] - travel, ref[None, :, 2])
+        inserted = filled[:, k]
+        fk[:, :, :2] = np.where(inserted[:, :, None] & ~np.isnan(fk[:, :, :2]), ref[None, :, :2], fk[:, :, :2])
+        fk[:, :, 2] = np.where(inserted, np.clip(fk[:, :, 2], ref[None, :, 2] - travel, ref[None, :, 2]),
+                               fk[:, :, 2])
         filled_pos[:, k] = fk
     if params.snap_mm > 0 and filled.any():
         filled_pos, filled, slot_in, fills = snap_fills(cap.positions, filled_pos, filled, slot_in, fills,
