@@ -37,6 +37,7 @@ import labeller_sessions  # noqa: E402
 
 from workbench.model import Capture  # noqa: E402
 
+from pianocg_plugins.labeller.evaluate import interior_gap_errors  # noqa: E402
 from pianocg_plugins.labeller.learn import learn_model  # noqa: E402
 from pianocg_plugins.labeller.pipeline import label_capture  # noqa: E402
 from pianocg_plugins.labeller.track import compact_points  # noqa: E402
@@ -79,14 +80,7 @@ def score(out: np.ndarray, out_names: list[str], clean: Capture, fx, filled=None
     res = {"accuracy": ok.sum() / held.sum()}
     if filled is not None:
         fe = np.linalg.norm(out - clean.positions[:, ti], axis=2)
-        errs = []
-        for m in range(len(ti)):
-            miss = ~held[:, m]
-            d = np.diff(np.concatenate([[0], miss.astype(int), [0]]))
-            for s, e in zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1) - 1):
-                if s > 0 and e < len(miss) - 1 and e - s + 1 <= 100:
-                    errs.append(fe[s:e + 1, m])
-        ge = np.concatenate(errs) if errs else np.zeros(0)
+        ge = interior_gap_errors(fe, held)
         fin = np.isfinite(ge)
         res.update(fill_mean=float(np.mean(ge[fin])) if fin.any() else float("nan"),
                    fill_p95=float(np.quantile(ge[fin], 0.95)) if fin.any() else float("nan"),

@@ -39,6 +39,7 @@ import numpy as np
 from workbench.io import read_c3d, read_markerset
 from workbench.model import Capture
 
+from pianocg_plugins.labeller.evaluate import interior_gap_errors
 from pianocg_plugins.labeller.learn import learn_model
 from pianocg_plugins.labeller.pipeline import label_capture
 
@@ -80,14 +81,7 @@ def score(out: Capture, s: dict, meas: np.ndarray) -> dict:
     err = np.linalg.norm(out.positions - meas[:, ti], axis=2)
     ok = (err <= 2.0) & held
     fe = np.linalg.norm(out.positions - s["truth"].positions[:, ti], axis=2)
-    errs = []
-    for m in range(len(ti)):
-        miss = ~held[:, m]
-        d = np.diff(np.concatenate([[0], miss.astype(int), [0]]))
-        for a, b in zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1) - 1):
-            if a > 0 and b < len(miss) - 1 and b - a + 1 <= 100:
-                errs.append(fe[a:b + 1, m])
-    ge = np.concatenate(errs) if errs else np.zeros(0)
+    ge = interior_gap_errors(fe, held)
     fin = np.isfinite(ge)
     wrong = held & ~ok & ~np.isnan(out.positions).any(axis=2)
     return {"accuracy": float(ok.sum() / max(held.sum(), 1)), "wrong": int(wrong.sum()),

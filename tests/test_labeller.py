@@ -23,6 +23,7 @@ from workbench.io import read_c3d, read_markerset, write_c3d, write_markerset  #
 from workbench.model import Capture, MarkerSet  # noqa: E402
 
 from pianocg_plugins.labeller.graph import model_arrays  # noqa: E402
+from pianocg_plugins.labeller.evaluate import interior_gap_errors  # noqa: E402
 from pianocg_plugins.labeller.learn import learn_model  # noqa: E402
 from pianocg_plugins.labeller.pipeline import label_capture  # noqa: E402
 from pianocg_plugins.labeller.swaps import repair_swaps  # noqa: E402
@@ -51,14 +52,7 @@ def score(out: Capture, clean: Capture, fx) -> dict:
     err = np.linalg.norm(out.positions - fx.measured[:, ti], axis=2)
     ok = (err <= 2.0) & held
     fe = np.linalg.norm(out.positions - clean.positions[:, ti], axis=2)
-    errs = []
-    for m in range(len(ti)):
-        miss = ~held[:, m]
-        d = np.diff(np.concatenate([[0], miss.astype(int), [0]]))
-        for s, e in zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1) - 1):
-            if s > 0 and e < len(miss) - 1 and e - s + 1 <= 100:
-                errs.append(fe[s:e + 1, m])
-    ge = np.concatenate(errs)
+    ge = interior_gap_errors(fe, held)
     fin = np.isfinite(ge)
     return {"accuracy": ok.sum() / held.sum(), "fill_mean": float(np.mean(ge[fin])),
             "fill_p95": float(np.quantile(ge[fin], 0.95)), "fill_share": float(fin.mean())}
