@@ -693,7 +693,7 @@ class MainWindow(QMainWindow):
         """Pins typed into the fingering stage's panel: one undoable `set_pins` edit, so
         finger edits made in the score view afterwards add to them rather than replace them."""
         try:
-            pins = parse_pins(text, "pins")
+            pins = parse_pins(text)
         except InputError as exc:
             self.show_error(error_line(exc))
             return
