@@ -77,9 +77,9 @@ def main() -> int:
     animate(s.truncated(6), type(f)([n for n in f.notes if n.event < 6]))
     all_ok = True
     for name, score, fing, how in pieces(quick):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         anim = animate(score, fing)
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         rep = summary(anim, with_baseline=True)
         music = float(anim.times[-1])
         rows = rep["keystrokes"]
@@ -90,7 +90,7 @@ def main() -> int:
         print(f"\n== {name}  ({how}; {len(score.events)} events, {len(rows)} keystrokes, "
               f"{music:.1f} s of motion)")
         print(f"  solve time            {wall:7.2f} s   = {wall / music:.3f} x music time "
-              f"(target <= 0.100)")
+              f"(target <= 0.100; CPU {cpu:.2f} s)")
         print(f"  unreachable           {len(rows) - len(ok_rows):7d}   "
               + "; ".join(sorted({r['unreachable'] for r in rows if r.get('unreachable')})[:3]))
         print(f"  tip error             max {errs.max():.3f} mm  median {np.median(errs):.4f} mm "
