@@ -36,6 +36,9 @@ the hand (wrist and fingers) through whole-hand inverse kinematics, over a C2 ar
    key under it (`seg_floor`, one-sided residuals of weight SEG_W, its own key open only
    from its strike: a rising curled finger lifts or uncurls before passing over the black
    keys). Joint ranges are bounds, so the motion never leaves them.
+   Tip weights are per axis. A sample whose tracked solution leaves a striking or holding
+   tip more than IK_RETRY_MM off its target (stuck on another branch) is solved again from
+   the base and the nearer solution kept.
    A hold the hand cannot keep (IK residual > hold_tol_mm, or the hand-carried tip carried
    more than hold_drift_mm away) is released just before (`_shorten_holds`). The finger
    flexions meet a soft bound IK_BOUND_MARGIN inside their ranges (no kink at a limit).
@@ -84,6 +87,14 @@ BLACK_HEIGHT = 12.0
 WARM_START = True        # hand IK from the base pose at every sample (the branch nearest the hand)
 ARM_LIFT_T_S = 0.25       # an arm via-point over a shorter interval is capped (∝ T^2.5)
 LIFT_SAT_MM = 40.0       # the clearance lift saturates (C-infinity) near this
+RELAX_ALPHA = 0.0        # a free finger (away from its keystrokes) drawn this much toward the relaxed posture
+RELAX_GUARD_S = 0.20     # ... fully from this far from them (0: off — see NOTES: it lowers the load
+IK_FREE = 1.0            # ... below linear but stalls the hand IK's contact tips), its tip target
+IK_FREE_Z = 1.0          # ... weighing IK_FREE across and IK_FREE_Z in height, its clearance
+SEG_W_FREE = 1.0         # ... floor SEG_W_FREE times as stiff
+IK_RETRY_MM = 1.5        # a contact tip further than this off its target: the hand IK run again from the base
+IK_RETRY_W = 2.5         # ... (a tip weighing more than this: on its key or about to strike)
+IK_RETRY_ITERS = 16      # ... with this many Levenberg-Marquardt iterations
 IK_CONTACT = 3.0 # weight of a fingertip on its key against a free one in the hand IK
 IK_WRIST = 200.0         # wrist regularisation, times ik_lambda (moves where fingers cannot reach)
 IK_STIFF = 20.0          # MCP spread regularisation, times ik_lambda
@@ -672,7 +683,7 @@ def hand_ik(t, qb, targets, wts, theta_src, theta_scale, parents, offsets, dof_s
     g = np.empty(m)
     dq = np.empty(m)
     free = np.ones(m, dtype=np.bool_)
-    sw = np.ones(nt)
+    sw = np.ones((nt, 3))
     ns = nt * NSEG
     sws = np.empty(nt)
     use_seg = False
@@ -699,9 +710,9 @@ def hand_ik(t, qb, targets, wts, theta_src, theta_scale, parents, offsets, dof_s
             theta[k] = q[theta_src[k]] * theta_scale[k]
         _fk(theta, parents, offsets, dof_start, dof_count, dof_axis, Rw, P, A, Loc)
         for f in range(nt):
-            sw[f] = np.sqrt(wts[i, f])
             for a in range(3):
-                e[3 * f + a] = sw[f] * (targets[i, f, a] - P[tips[f], a])
+                sw[f, a] = np.sqrt(wts[i, f, a])
+                e[3 * f + a] = sw[f, a] * (targets[i, f, a] - P[tips[f], a])
                 def_f += e[3 * f + a] ** 2
         if use_seg:
             def_f += _seg_resid(P, parents, tips, exk, kx0, kx1, ky0, ktop, kblack, wmidi, sws, es,
@@ -729,10 +740,9 @@ def hand_ik(t, qb, targets, wts, theta_src, theta_scale, parents, offsets, dof_s
                         r2 = P[tj, 2] - P[jk, 2]
                         a = A[k]
                         s = theta_scale[k]
-                        s = s * sw[f]
-                        Jac[3 * f, c] += s * (a[1] * r2 - a[2] * r1)
-                        Jac[3 * f + 1, c] += s * (a[2] * r0 - a[0] * r2)
-                        Jac[3 * f + 2, c] += s * (a[0] * r1 - a[1] * r0)
+                        Jac[3 * f, c] += s * sw[f, 0] * (a[1] * r2 - a[2] * r1)
+                        Jac[3 * f + 1, c] += s * sw[f, 1] * (a[2] * r0 - a[0] * r2)
+                        Jac[3 * f + 2, c] += s * sw[f, 2] * (a[0] * r1 - a[1] * r0)
             nact = 0
             if use_seg:
                 Js[:, :] = 0.0
@@ -800,7 +810,7 @@ def hand_ik(t, qb, targets, wts, theta_src, theta_scale, parents, offsets, dof_s
                 fn = 0.0
                 for f in range(nt):
                     for a in range(3):
-                        fn += wts[i, f] * (targets[i, f, a] - P[tips[f], a]) ** 2
+                        fn += wts[i, f, a] * (targets[i, f, a] - P[tips[f], a]) ** 2
                 if use_seg:
                     fn += _seg_resid(P, parents, tips, exk, kx0, kx1, ky0, ktop, kblack, wmidi, sws,
                                      es, segj, segw)
@@ -825,14 +835,15 @@ def hand_ik(t, qb, targets, wts, theta_src, theta_scale, parents, offsets, dof_s
                 q[k] = qn[k]
             for f in range(nt):
                 for a in range(3):
-                    e[3 * f + a] = sw[f] * (targets[i, f, a] - P[tips[f], a])
+                    e[3 * f + a] = sw[f, a] * (targets[i, f, a] - P[tips[f], a])
             small = fcur - fn < 1e-6 + 1e-9 * fcur
             fcur = fn
             mu = max(mu * 0.1, 1e-6)
             if big < 1e-7 or small:
                 break
         for f in range(nt):
-            res[i, f] = np.sqrt(e[3 * f] ** 2 + e[3 * f + 1] ** 2 + e[3 * f + 2] ** 2) / sw[f]
+            res[i, f] = np.sqrt((e[3 * f] / sw[f, 0]) ** 2 + (e[3 * f + 1] / sw[f, 1]) ** 2
+                                + (e[3 * f + 2] / sw[f, 2]) ** 2)
         out[i] = q
     return out, res
 
@@ -1077,19 +1088,51 @@ class HandTrajectory:
         tg, _, _ = self.targets(t, qb)
         col, lam = self._hand_ik_setup()
         tgt = np.ascontiguousarray(np.stack([tg[f] for f in range(5)], axis=1))
-        qc = np.clip(qb, self.arm.lo, self.arm.hi)
-        w = np.ascontiguousarray(np.stack([self.tip_weight(f, t) for f in range(5)], axis=1))
+        qc0 = np.clip(qb, self.arm.lo, self.arm.hi)
+        free0 = np.stack([self.free(f, t) for f in range(5)], axis=1)
+        w0 = np.stack([self.tip_weight(f, t) for f in range(5)], axis=1)
         ex = np.ascontiguousarray(np.stack(
             [np.concatenate([self.open_keys(f, t), self.open_keys(f, t, EX_BEFORE_S)], axis=1)
              for f in range(5)], axis=1))
         # a fingertip on its key (or about to be) weighs more than its segments' clearance
-        ws = np.ascontiguousarray(np.stack(
+        ws0 = np.stack(
             [self.seg_w * (1.0 - (1.0 - SEG_W_CONTACT / max(self.seg_w, 1e-9))
-                           * self.contact(f, t)) for f in range(5)], axis=1))
-        ws[:, 0] = np.minimum(ws[:, 0], SEG_W_CONTACT)   # the thumb plays lying on its side
-        q, r = hand_ik(t, qc, tgt, w, *self.kin.objective_args()[:10], col, lam, self.arm.lo,
-                       self.arm.hi, self.ik_iters, self._bound_margins(col, len(lam)), ex,
-                       *key_arrays(), white_midis(), ws)
+                           * self.contact(f, t)) for f in range(5)], axis=1)
+        ws0[:, 0] = np.minimum(ws0[:, 0], SEG_W_CONTACT)   # the thumb plays lying on its side
+        args = (*self.kin.objective_args()[:10], col, lam, self.arm.lo, self.arm.hi)
+        margins = self._bound_margins(col, len(lam))
+
+        def solve(sel, relax: bool, tracked: bool, iters: int):
+            """The hand IK on samples sel; `relax`: free fingers drawn toward the relaxed
+            posture with their tip targets loosened (else the plain objective)."""
+            free = free0[sel] if relax else np.zeros_like(free0[sel])
+            qc = qc0[sel].copy()
+            for f in range(5):
+                qi = self.chains[f][1]
+                qc[:, qi] += (RELAX_ALPHA * free[:, f])[:, None] * (self.arm.relaxed[qi] - qc[:, qi])
+            w = np.repeat(w0[sel][:, :, None], 3, axis=2)
+            w[:, :, :2] *= (1.0 - (1.0 - IK_FREE) * free)[:, :, None]
+            w[:, :, 2] *= 1.0 - (1.0 - IK_FREE_Z) * free
+            ws = ws0[sel] * (1.0 + (SEG_W_FREE - 1.0) * free)
+            ts = t[sel] if tracked else np.arange(len(sel)) * 1.0   # not tracked: from the base
+            return hand_ik(ts, qc, np.ascontiguousarray(tgt[sel]), np.ascontiguousarray(w),
+                           *args, iters, margins, np.ascontiguousarray(ex[sel]), *key_arrays(),
+                           white_midis(), np.ascontiguousarray(ws))
+
+        every = np.arange(len(t))
+        q, r = solve(every, True, True, self.ik_iters)
+        # a tracked solution stuck (a contact tip far off its target): solved again from
+        # the base, then with the free fingers not relaxed (a loosened free finger resting
+        # on its clearance floor can hold the whole hand's solve back); the nearest kept
+        wc = w0 > IK_RETRY_W
+        for relax in ((True, False) if RELAX_ALPHA > 0 else (True,)):
+            bad = np.flatnonzero((r * wc).max(axis=1) > IK_RETRY_MM)
+            if not len(bad):
+                break
+            q2, r2 = solve(bad, relax, False, IK_RETRY_ITERS)
+            keep = np.sum(w0[bad] * r2 ** 2, axis=1) < 0.5 * np.sum(w0[bad] * r[bad] ** 2, axis=1)
+            q[bad[keep]] = q2[keep]
+            r[bad[keep]] = r2[keep]
         fixed = col < 0            # shoulder..forearm: the base's values, unclamped
         q[:, fixed] = qb[:, fixed]
         if clamp:
@@ -1108,6 +1151,20 @@ class HandTrajectory:
             if col[k] >= 0 and "Flexion" in n and "Wrist" not in n and "CMC" not in n:
                 out[col[k]] = min(IK_BOUND_MARGIN, 0.25 * (self.arm.hi[k] - self.arm.lo[k]))
         return out
+
+    def free(self, f: int, t: np.ndarray) -> np.ndarray:
+        """1 while finger f is away from its keystrokes (more than RELAX_GUARD_S before a
+        strike or after its tip is out of the key), falling C2-smoothly to 0 near them."""
+        engs = self.engagements.get(f, [])
+        if not engs:
+            return np.ones(len(t))
+        a = np.array([e.strike.time_s for e in engs])
+        z = np.array([max(e.t_out, e.strike.release_s) for e in engs])
+        i = np.clip(np.searchsorted(a, t, side="right") - 1, 0, len(a) - 1)
+        j = np.clip(i + 1, 0, len(a) - 1)
+        d_i = np.maximum(np.maximum(a[i] - t, t - z[i]), 0.0)
+        d_j = np.maximum(np.maximum(a[j] - t, t - z[j]), 0.0)
+        return _minjerk(np.minimum(d_i, d_j) / RELAX_GUARD_S)
 
     def tip_weight(self, f: int, t: np.ndarray) -> np.ndarray:
         """Weight of finger f's tip target in the hand IK: 1 when free, IK_CONTACT on a key
