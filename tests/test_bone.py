@@ -371,3 +371,51 @@ def test_animate_command(tmp_path):
     assert main(["animate", str(pig), "--fingering", str(bad), "-o", str(out)]) == 2
     assert main(["animate", str(pig), "--fingering", str(pig), "-o", str(pig)]) == 2
     assert pig.read_bytes() == before
+
+
+def _three_finger_melody():
+    """Right hand C4-D4-E4-D4 with fingers 1-2-3, quarter notes at 100 bpm for 4 bars: the
+    ring and little fingers never play."""
+    from workbench.model import FingeredNote
+    from workbench.io.pig import midi_to_spelled
+
+    pitches = [60, 62, 64, 62] * 4
+    fingers = {60: 1, 62: 2, 64: 3}
+    notes = [Note(pitch=p, hand=0, staff=1, position=float(i), duration=1.0, velocity=64,
+                  time_s=0.3 + 0.6 * i, duration_s=0.5, id=i) for i, p in enumerate(pitches)]
+    score = Score(group_events(notes), tempo_bpm=100.0)
+    fn = [FingeredNote(i, n.time_s, n.time_s + 0.5, n.pitch, midi_to_spelled(n.pitch), 64, 64,
+                       0, fingers[n.pitch], str(fingers[n.pitch]), e.index)
+          for i, (e, n) in enumerate((e, n) for e in score.events for n in e.notes)]
+    return score, Fingering(fn, source="melody")
+
+
+def test_free_fingers_relax():
+    """Fingers away from their keystrokes are drawn toward the relaxed posture (the load's
+    posture term), staying out of the keys: the unused ring and little fingers' posture
+    load is below that of linear interpolation of the same keyframes and below the same
+    solve without relaxation; the playing fingers still strike on target."""
+    from pianocg_plugins.bone_solver import trajectory
+    from pianocg_plugins.bone_solver.evaluate import linear_baseline, penetration
+
+    score, fing = _three_finger_melody()
+
+    def posture(anim, qfun=None):
+        hs = anim.hands[0]
+        q = qfun(0, anim.times) if qfun else anim.q[0]
+        qi = np.concatenate([hs.arm.finger_all_q[3], hs.arm.finger_all_q[4]])
+        return float(np.sum(((q[:, qi] - hs.arm.relaxed[qi]) / hs.arm.posture_scale[qi]) ** 2))
+
+    anim = animate(score, fing)
+    saved = trajectory.RELAX_ALPHA, trajectory.SMOOTH_RELAX_W
+    try:
+        trajectory.RELAX_ALPHA, trajectory.SMOOTH_RELAX_W = 0.0, 0.0
+        plain = animate(score, fing)
+    finally:
+        trajectory.RELAX_ALPHA, trajectory.SMOOTH_RELAX_W = saved
+    ours = posture(anim)
+    assert ours < 0.8 * posture(plain)
+    assert ours < posture(anim, linear_baseline(anim))
+    rep = summary(anim)
+    assert max(r["error_mm"] for r in rep["keystrokes"]) <= 2.0
+    assert penetration(anim)["events"] <= penetration(plain)["events"]

@@ -36,6 +36,12 @@ the hand (wrist and fingers) through whole-hand inverse kinematics, over a C2 ar
    key under it (`seg_floor`, one-sided residuals of weight SEG_W, its own key open only
    from its strike: a rising curled finger lifts or uncurls before passing over the black
    keys). Joint ranges are bounds, so the motion never leaves them.
+   *Free fingers relax*: where a finger's plan follows the hand (RISE_S + BLEND_S after a
+   release to LEAD_APPROACH_S before its next strike) it is solved again with the wrist
+   the playing fingers placed held, drawn toward the relaxed posture (the load's posture
+   term), its tip target loosened (IK_FREE across, IK_FREE_Z in height) and its clearance
+   floor stiffer (SEG_W_FREE): a finger not playing rests over the keys instead of being
+   carried in whatever pose the keyframes left it.
    Tip weights are per axis. A sample whose tracked solution leaves a striking or holding
    tip more than IK_RETRY_MM off its target (stuck on another branch) is solved again from
    the base and the nearer solution kept.
@@ -44,7 +50,8 @@ the hand (wrist and fingers) through whole-hand inverse kinematics, over a C2 ar
    flexions meet a soft bound IK_BOUND_MARGIN inside their ranges (no kink at a limit).
 4. **Smoothing** (`smooth_hand`): the hand IK on a dense grid, its deviation from the base
    smoothed in time (a weighted third-difference smoother: stiff where a fingertip is on,
-   about to strike, or coming out of its key; free flight smoothed), stored as a C2 spline;
+   about to strike, or coming out of its key; free flight smoothed and drawn toward the
+   relaxed posture with weight SMOOTH_RELAX_W), stored as a C2 spline;
    where the smoothed motion puts a finger point into a key the IK kept it out of, the
    smoother is held to the IK there and run again (SMOOTH_ROUNDS).
    The per-sample IK now and then changes branch or meets a limit: without this, a kink
@@ -87,11 +94,12 @@ BLACK_HEIGHT = 12.0
 WARM_START = True        # hand IK from the base pose at every sample (the branch nearest the hand)
 ARM_LIFT_T_S = 0.25       # an arm via-point over a shorter interval is capped (∝ T^2.5)
 LIFT_SAT_MM = 40.0       # the clearance lift saturates (C-infinity) near this
-RELAX_ALPHA = 0.0        # a free finger (away from its keystrokes) drawn this much toward the relaxed posture
-RELAX_GUARD_S = 0.20     # ... fully from this far from them (0: off — see NOTES: it lowers the load
-IK_FREE = 1.0            # ... below linear but stalls the hand IK's contact tips), its tip target
-IK_FREE_Z = 1.0          # ... weighing IK_FREE across and IK_FREE_Z in height, its clearance
-SEG_W_FREE = 1.0         # ... floor SEG_W_FREE times as stiff
+RELAX_ALPHA = 1.0        # a free finger (its plan following the hand) is drawn this much toward
+RELAX_GUARD_S = 0.05     # ... the relaxed posture (ramps of this inside its free stretch), its
+IK_FREE = 0.05           # ... tip target weighing IK_FREE across and IK_FREE_Z in height, its
+IK_FREE_Z = 0.3          # ... clearance floor SEG_W_FREE times as stiff, the wrist held where
+SEG_W_FREE = 4.0         # ... the playing fingers put it
+RELAX_ITERS = 8          # ... solved with this many Levenberg-Marquardt iterations
 IK_RETRY_MM = 1.5        # a contact tip further than this off its target: the hand IK run again from the base
 IK_RETRY_W = 2.5         # ... (a tip weighing more than this: on its key or about to strike)
 IK_RETRY_ITERS = 16      # ... with this many Levenberg-Marquardt iterations
@@ -101,6 +109,7 @@ IK_STIFF = 20.0          # MCP spread regularisation, times ik_lambda
 SMOOTH_RATE_HZ = 240.0   # the dense grid of smooth_hand ...
 SMOOTH_LAMBDA = 2.0e5    # ... its jerk weight at 240 Hz (scaled by rate⁶): free joints smoothed over ~8 samples
 SMOOTH_CONTACT_W = 1.0e5 # ... and the weight of a fingertip on (or about to strike) its key against a free one
+SMOOTH_RELAX_W = 1.0      # ... free flight drawn toward the relaxed posture with this weight
 SMOOTH_ROUNDS = 4         # ... re-run where the smoothed motion enters a key the IK avoided,
 SMOOTH_HOLD_W = 1.0e4     # ... held to the IK there with this weight
 SMOOTH_HOLD_N = 6         # ... over this many samples either side
@@ -1099,12 +1108,18 @@ class HandTrajectory:
             [self.seg_w * (1.0 - (1.0 - SEG_W_CONTACT / max(self.seg_w, 1e-9))
                            * self.contact(f, t)) for f in range(5)], axis=1)
         ws0[:, 0] = np.minimum(ws0[:, 0], SEG_W_CONTACT)   # the thumb plays lying on its side
-        args = (*self.kin.objective_args()[:10], col, lam, self.arm.lo, self.arm.hi)
+        args = self.kin.objective_args()[:10]
+        wrist = np.array([i for i, n in enumerate(self.arm.q_names) if "Wrist" in n])
+        col_f = col.copy()              # the IK's columns without the wrist
+        col_f[wrist] = -1
+        keep_f = np.sort(col[col_f >= 0])
+        col_f[col_f >= 0] = np.searchsorted(keep_f, col[col_f >= 0])
         margins = self._bound_margins(col, len(lam))
 
-        def solve(sel, relax: bool, tracked: bool, iters: int):
+        def solve(sel, relax: bool, tracked: bool, iters: int, q_fixed=None):
             """The hand IK on samples sel; `relax`: free fingers drawn toward the relaxed
-            posture with their tip targets loosened (else the plain objective)."""
+            posture with their tip targets loosened (else the plain objective); `q_fixed`:
+            the wrist held there, only the fingers solved."""
             free = free0[sel] if relax else np.zeros_like(free0[sel])
             qc = qc0[sel].copy()
             for f in range(5):
@@ -1115,24 +1130,37 @@ class HandTrajectory:
             w[:, :, 2] *= 1.0 - (1.0 - IK_FREE_Z) * free
             ws = ws0[sel] * (1.0 + (SEG_W_FREE - 1.0) * free)
             ts = t[sel] if tracked else np.arange(len(sel)) * 1.0   # not tracked: from the base
+            c_, l_, m_ = col, lam, margins
+            if q_fixed is not None:
+                qc[:, wrist] = q_fixed[:, wrist]
+                c_, l_, m_ = col_f, lam[keep_f], margins[keep_f]
             return hand_ik(ts, qc, np.ascontiguousarray(tgt[sel]), np.ascontiguousarray(w),
-                           *args, iters, margins, np.ascontiguousarray(ex[sel]), *key_arrays(),
-                           white_midis(), np.ascontiguousarray(ws))
+                           *args, c_, l_, self.arm.lo, self.arm.hi, iters, m_,
+                           np.ascontiguousarray(ex[sel]), *key_arrays(), white_midis(),
+                           np.ascontiguousarray(ws))
 
         every = np.arange(len(t))
-        q, r = solve(every, True, True, self.ik_iters)
+        q, r = solve(every, False, True, self.ik_iters)
         # a tracked solution stuck (a contact tip far off its target): solved again from
-        # the base, then with the free fingers not relaxed (a loosened free finger resting
-        # on its clearance floor can hold the whole hand's solve back); the nearest kept
+        # the base, the nearer kept
         wc = w0 > IK_RETRY_W
-        for relax in ((True, False) if RELAX_ALPHA > 0 else (True,)):
-            bad = np.flatnonzero((r * wc).max(axis=1) > IK_RETRY_MM)
-            if not len(bad):
-                break
-            q2, r2 = solve(bad, relax, False, IK_RETRY_ITERS)
+        bad = np.flatnonzero((r * wc).max(axis=1) > IK_RETRY_MM)
+        if len(bad):
+            q2, r2 = solve(bad, False, False, IK_RETRY_ITERS)
             keep = np.sum(w0[bad] * r2 ** 2, axis=1) < 0.5 * np.sum(w0[bad] * r[bad] ** 2, axis=1)
             q[bad[keep]] = q2[keep]
             r[bad[keep]] = r2[keep]
+        # (not for the residuals: they judge the playing fingers, which this leaves alone)
+        sel = np.flatnonzero(free0.max(axis=1) > 0.0) if RELAX_ALPHA > 0 and not with_residual else []
+        if len(sel):
+            # the free fingers relaxed on the hand the playing ones placed: solved again with
+            # the wrist held (relaxing, a finger resting on its clearance floor would push
+            # the hand away from the keys the others play); the playing ones kept
+            q3, _ = solve(sel, True, True, RELAX_ITERS, q_fixed=q[sel])
+            for f in range(5):
+                qi = self.chains[f][1]
+                on = free0[sel, f] > 0.0
+                q[sel[on][:, None], qi[None, :]] = q3[on][:, qi]
         fixed = col < 0            # shoulder..forearm: the base's values, unclamped
         q[:, fixed] = qb[:, fixed]
         if clamp:
@@ -1153,18 +1181,25 @@ class HandTrajectory:
         return out
 
     def free(self, f: int, t: np.ndarray) -> np.ndarray:
-        """1 while finger f is away from its keystrokes (more than RELAX_GUARD_S before a
-        strike or after its tip is out of the key), falling C2-smoothly to 0 near them."""
+        """How free finger f is at each time (0..1): 1 inside the stretches where its plan
+        follows the hand (from RISE_S + BLEND_S after a release to LEAD_APPROACH_S before
+        the next strike, gaps too short for that excluded), C2 ramps of RELAX_GUARD_S
+        inside their ends."""
         engs = self.engagements.get(f, [])
+        t = np.asarray(t, float)
         if not engs:
             return np.ones(len(t))
-        a = np.array([e.strike.time_s for e in engs])
-        z = np.array([max(e.t_out, e.strike.release_s) for e in engs])
-        i = np.clip(np.searchsorted(a, t, side="right") - 1, 0, len(a) - 1)
-        j = np.clip(i + 1, 0, len(a) - 1)
-        d_i = np.maximum(np.maximum(a[i] - t, t - z[i]), 0.0)
-        d_j = np.maximum(np.maximum(a[j] - t, t - z[j]), 0.0)
-        return _minjerk(np.minimum(d_i, d_j) / RELAX_GUARD_S)
+        out = np.zeros(len(t))
+        lo = -np.inf
+        for e in engs + [None]:
+            hi = np.inf if e is None else e.strike.time_s - LEAD_APPROACH_S
+            if hi > lo:
+                a = np.ones(len(t)) if not np.isfinite(lo) else _minjerk((t - lo) / RELAX_GUARD_S)
+                b = np.ones(len(t)) if not np.isfinite(hi) else _minjerk((hi - t) / RELAX_GUARD_S)
+                out = np.maximum(out, a * b)
+            if e is not None:
+                lo = e.strike.release_s + RISE_S + BLEND_S
+        return out
 
     def tip_weight(self, f: int, t: np.ndarray) -> np.ndarray:
         """Weight of finger f's tip target in the hand IK: 1 when free, IK_CONTACT on a key
@@ -1573,7 +1608,14 @@ def smooth_hand(traj: HandTrajectory, t_end: float, rate: float = SMOOTH_RATE_HZ
                 cf = c[:, f] if f >= 0 else c.max(axis=1)
                 w = 1.0 + (SMOOTH_CONTACT_W - 1.0) * cf
                 w = np.maximum(w, extra[:, f] if f >= 0 else extra.max(axis=1))
-                out[:, cols] = _whittaker3(dev[:, cols], w, lam)
+                if f >= 0 and SMOOTH_RELAX_W > 0:
+                    # free flight drawn toward the relaxed posture (the load's posture term)
+                    p = SMOOTH_RELAX_W * (1.0 - cf) * (extra[:, f] == 0)
+                    z = arm.relaxed[ik[cols]][None, :] - qb[:, ik[cols]]
+                    y = (w[:, None] * dev[:, cols] + p[:, None] * z) / (w + p)[:, None]
+                    out[:, cols] = _whittaker3(y, w + p, lam)
+                else:
+                    out[:, cols] = _whittaker3(dev[:, cols], w, lam)
         if rnd == SMOOTH_ROUNDS - 1:
             break
         qs = qb.copy()
