@@ -99,6 +99,7 @@ RELAX_GUARD_S = 0.05     # ... the relaxed posture (ramps of this inside its fre
 IK_FREE = 0.05           # ... tip target weighing IK_FREE across and IK_FREE_Z in height, its
 IK_FREE_Z = 0.3          # ... clearance floor SEG_W_FREE times as stiff, the wrist held where
 SEG_W_FREE = 4.0         # ... the playing fingers put it
+RELAX_STRIDE = 2         # ... on every RELAX_STRIDE-th sample (interpolated between: a free finger moves slowly)
 RELAX_ITERS = 8          # ... solved with this many Levenberg-Marquardt iterations
 IK_RETRY_MM = 1.5        # a contact tip further than this off its target: the hand IK run again from the base
 IK_RETRY_W = 2.5         # ... (a tip weighing more than this: on its key or about to strike)
@@ -1156,7 +1157,13 @@ class HandTrajectory:
             # the free fingers relaxed on the hand the playing ones placed: solved again with
             # the wrist held (relaxing, a finger resting on its clearance floor would push
             # the hand away from the keys the others play); the playing ones kept
-            q3, _ = solve(sel, True, True, RELAX_ITERS, q_fixed=q[sel])
+            sub = sel[::RELAX_STRIDE]
+            if sub[-1] != sel[-1]:
+                sub = np.append(sub, sel[-1])
+            q3, _ = solve(sub, True, True, RELAX_ITERS, q_fixed=q[sub])
+            if len(sub) < len(sel):
+                q3 = np.stack([np.interp(t[sel], t[sub], q3[:, k]) for k in range(q3.shape[1])],
+                              axis=1)
             for f in range(5):
                 qi = self.chains[f][1]
                 on = free0[sel, f] > 0.0
