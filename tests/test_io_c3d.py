@@ -149,7 +149,7 @@ def _valid_bytes(tmp_path) -> bytes:
     return write_c3d(tmp_path / "valid.c3d", _capture(frames=40)).read_bytes()
 
 
-def _rejects(path: Path, match: str = "") -> str:
+def _rejects(path: Path, match: str | None = None) -> str:
     with pytest.raises(InputError, match=match) as err:
         read_c3d(path)
     assert str(path) in str(err.value)
