@@ -30,7 +30,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from scipy.optimize import minimize
 
 from workbench.errors import InputError
 from workbench.model import Fingering, Score, standard_keyboard
@@ -38,6 +37,7 @@ from workbench.model.keyboard import HIGHEST_MIDI, KEY_DIP_MM, LOWEST_MIDI
 
 from .anatomy import FINGERS, ArmModel
 from .kinematics import Kinematics, ik_gauss_newton, ik_objective
+from .lbfgsb import minimize_lbfgsb
 
 CHORD_TOL_S = 0.002
 # A chord as written (one score event) is one keyframe even when its notes are spread in
@@ -499,8 +499,7 @@ def _solve_one(arm, kin, kf, st, surf, args, bounds, q_prev, wp):
 
             def fun(q):
                 return ik_objective(q, *args, *extra)
-            return minimize(fun, xg, jac=True, method="L-BFGS-B", bounds=bounds,
-                            options={"maxiter": st.maxiter, "ftol": 1e-9, "gtol": 1e-6})
+            return minimize_lbfgsb(fun, xg, lo, hi, maxiter=st.maxiter, ftol=1e-9, gtol=1e-6)
 
         res = solve(x0, w_tip)
         q = res.x

@@ -112,6 +112,17 @@ def fk_batch_kernel(thetas, parents, offsets, dof_start, dof_count, dof_axis):
     return P, Rw, Loc
 
 
+@njit(cache=True, nogil=True)
+def fk_batch_kernel_nogil(thetas, parents, offsets, dof_start, dof_count, dof_axis):
+    """`fk_batch_kernel` without the GIL, for long batches (the other hand's thread runs
+    meanwhile; a short call would only make this one wait to get the GIL back)."""
+    return fk_batch_kernel(thetas, parents, offsets, dof_start, dof_count, dof_axis)
+
+
+# batches at least this long run without the GIL
+NOGIL_BATCH = 512
+
+
 @njit(cache=True)
 def tips_batch_kernel(thetas, parents, offsets, dof_start, dof_count, dof_axis, tips):
     """Fingertip positions only (n, 5, 3)."""
@@ -161,7 +172,7 @@ def _moments(P, Rw, seg_mass, seg_com, parents, mu):
             mu[j, a] = S[j, a] - M[j] * P[j, a]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def gravity_batch_kernel(thetas, parents, offsets, dof_start, dof_count, dof_axis, dof_joint,
                          seg_mass, seg_com):
     """Gravity torque about every axis (n, T), N·m (positive = gravity turns the joint
@@ -473,7 +484,9 @@ class Kinematics:
 
     def fk(self, q: np.ndarray):
         """Positions (n, J, 3), world rotations (n, J, 3, 3), local rotations (n, J, 3, 3)."""
-        return fk_batch_kernel(self.thetas(q), *self._geom)
+        th = self.thetas(q)
+        kernel = fk_batch_kernel_nogil if len(th) >= NOGIL_BATCH else fk_batch_kernel
+        return kernel(th, *self._geom)
 
     def tips_of(self, q: np.ndarray) -> np.ndarray:
         """Fingertips (n, 5, 3), thumb..little."""

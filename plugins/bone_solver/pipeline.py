@@ -3,11 +3,21 @@
 `animate()` runs both hands (each arm is independent: the torso is fixed) and returns an
 `Animation` holding the per-hand trajectories, the strikes, the sampled `Motion` (one
 skeleton: a fixed torso root, both arms) and the virtual markers `Capture`.
+
+The two hands are solved at the same time, one thread each (`workers=2`, the default on
+a machine with two or more cores): the heavy compiled kernels release the GIL, and the
+hands share nothing but the strikes list, each hand reading and changing only its own
+strikes, so the result is bit-identical to solving them one after the other
+(`workers=1`, also used on a one-core machine). Threads, not processes: `animate` runs
+in a worker thread of the Qt app, where fork is unsafe.
 """
 
 from __future__ import annotations
 
+import os
+import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -47,6 +57,11 @@ class Animation:
     q_raw: dict[int, np.ndarray] = field(default_factory=dict)
     keys_down: np.ndarray | None = None
     solve_s: float = 0.0
+    # where the time went: per hand the thread's CPU seconds of its keyframes and its
+    # trajectory, and the wall seconds of the stages ("hands", "sample")
+    hand_cpu_s: dict[int, dict[str, float]] = field(default_factory=dict)
+    stage_s: dict[str, float] = field(default_factory=dict)
+    workers: int = 1
 
 
 def _with_blas_limited(fn):
@@ -60,17 +75,74 @@ def _with_blas_limited(fn):
         return fn()
 
 
+def default_workers() -> int:
+    """Threads for the two hands: 2 when the process may use two or more cores, else 1."""
+    try:
+        n = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # pragma: no cover  (not Linux)
+        n = os.cpu_count() or 1
+    return 2 if n >= 2 else 1
+
+
 def animate(score: Score, fingering: Fingering, *, rate: float = 120.0, preset: str = "medium",
             loudness_scale: float = 1.0, multistart: int = 4, iterations: int = 6,
             seed: int = 0, tempo_bpm: float | None = None, anatomy: dict | None = None,
-            fingering_path: str | None = None, progress=None) -> Animation:
+            fingering_path: str | None = None, progress=None,
+            workers: int | None = None) -> Animation:
+    """Solve both hands and sample the motion. `workers`: 1 solves the hands one after
+    the other, 2 at the same time (same result); None: `default_workers()`."""
+    workers = default_workers() if workers is None else max(1, min(int(workers), 2))
     return _with_blas_limited(lambda: _animate(
         score, fingering, rate, preset, loudness_scale, multistart, iterations, seed,
-        tempo_bpm, anatomy, fingering_path, progress))
+        tempo_bpm, anatomy, fingering_path, progress, workers))
+
+
+class _Aborted(Exception):
+    """Raised in a hand's thread once the other hand failed (the error is the other's)."""
+
+
+class _HandProgress:
+    """Progress of the hands solved at the same time, as one rising fraction: the mean
+    of the hands' own fractions (a lock keeps the reports in order)."""
+
+    def __init__(self, prog, lo: float, hi: float) -> None:
+        self.prog, self.lo, self.hi = prog, lo, hi
+        self.frac = {0: 0.0, 1: 0.0}
+        self.lock = threading.Lock()
+        self.failed = threading.Event()
+
+    def hand(self, h: int):
+        def report(f, m=""):
+            if self.failed.is_set():
+                raise _Aborted()
+            with self.lock:
+                self.frac[h] = max(self.frac[h], float(f))
+                self.prog(self.lo + (self.hi - self.lo) * 0.5 * (self.frac[0] + self.frac[1]), m)
+        return report
+
+
+def _solve_hand(hand: int, side: str, preset: str, anatomy: dict, strikes: list[Strike],
+                tset: TrajectorySettings, prog) -> tuple[HandSolve, list[Strike], dict]:
+    """One hand: its keyframes and their poses, then its trajectory. Touches only the
+    strikes of this hand. Returns the solve, its unreachable strikes (those that cannot be
+    placed, then those out of reach) and the thread's CPU seconds per part."""
+    c0 = time.thread_time()
+    arm = build_arm(side, preset, anatomy)
+    kin = Kinematics(arm)
+    frames, unreachable = group_keyframes(strikes, hand)
+    if not frames:
+        return HandSolve(arm, kin, [], None), unreachable, {}
+    unreachable += solve_keyframes(arm, kin, frames, IKSettings(),
+                                   lambda f, m="": prog(0.5 * f, m))
+    c1 = time.thread_time()
+    # unreachable strikes keep their keyframe pose but are not required to sound
+    traj = build_hand_trajectory(arm, kin, frames, tset, lambda f, m="": prog(0.5 + 0.5 * f, m))
+    cpu = {"keyframes": c1 - c0, "trajectory": time.thread_time() - c1}
+    return HandSolve(arm, kin, frames, traj), unreachable, cpu
 
 
 def _animate(score, fingering, rate, preset, loudness_scale, multistart, iterations, seed,
-             tempo_bpm, anatomy, fingering_path, progress) -> Animation:
+             tempo_bpm, anatomy, fingering_path, progress, workers=1) -> Animation:
     t0 = time.perf_counter()
     prog = progress or (lambda f, m="": None)
     anatomy = anatomy or load_anatomy()
@@ -85,26 +157,44 @@ def _animate(score, fingering, rate, preset, loudness_scale, multistart, iterati
     unreachable = [s for s in strikes if s.unreachable]
     hands: dict[int, HandSolve] = {}
     tset = TrajectorySettings(multistart=multistart, iterations=iterations, seed=seed)
-    for hand, side in ((0, "R"), (1, "L")):
-        arm = build_arm(side, preset, anatomy)
-        kin = Kinematics(arm)
-        frames, dropped = group_keyframes(strikes, hand)
-        unreachable += dropped
-        if not frames:
-            hands[hand] = HandSolve(arm, kin, [], None)
-            continue
-        sub = (lambda a, b: (lambda f, m="": prog(a + (b - a) * f, m)))
-        lo = 0.0 if hand == 0 else 0.5
-        unreachable += solve_keyframes(arm, kin, frames, IKSettings(), sub(lo, lo + 0.25))
-        # unreachable strikes keep their keyframe pose but are not required to sound
-        traj = build_hand_trajectory(arm, kin, frames, tset, sub(lo + 0.25, lo + 0.5))
-        hands[hand] = HandSolve(arm, kin, frames, traj)
+    sides = ((0, "R"), (1, "L"))
+    th = time.perf_counter()
+    if workers >= 2:
+        hp = _HandProgress(prog, 0.0, 0.98)
+
+        def run(hand, side):
+            try:
+                return _solve_hand(hand, side, preset, anatomy, strikes, tset, hp.hand(hand))
+            except BaseException:
+                hp.failed.set()
+                raise
+        with ThreadPoolExecutor(max_workers=2, thread_name_prefix="bone-hand") as ex:
+            futs = [ex.submit(run, hand, side) for hand, side in sides]
+        # the first real error, not the other hand's abort
+        errs = [f.exception() for f in futs]
+        for e in errs:
+            if e is not None and not isinstance(e, _Aborted):
+                raise e
+        solved = [f.result() for f in futs]
+    else:
+        solved = [_solve_hand(hand, side, preset, anatomy, strikes, tset,
+                              (lambda lo: lambda f, m="": prog(lo + 0.5 * f, m))(0.5 * hand))
+                  for hand, side in sides]
+    hand_cpu = {}
+    for (hand, _), (hs, unr, cpu) in zip(sides, solved):
+        hands[hand] = hs
+        unreachable += unr
+        hand_cpu[hand] = cpu
+    t_hands = time.perf_counter() - th
     end = max((s.release_s for s in strikes), default=0.0) + TAIL_S
     n = int(np.ceil(end * rate)) + 1
     times = np.arange(n) / rate
     anim = Animation(hands, strikes, unreachable, rate, times, offset)
+    ts = time.perf_counter()
     _sample(anim)
     anim.solve_s = time.perf_counter() - t0
+    anim.hand_cpu_s, anim.workers = hand_cpu, workers
+    anim.stage_s = {"hands": t_hands, "sample": time.perf_counter() - ts}
     prog(1.0, "done")
     return anim
 

@@ -304,7 +304,7 @@ def _target_piece(t, k, F, C, I, bx, by, bz, kx0, kx1, ky0, ktop, kblack, out,
     out[2] = z
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def plan_targets(t, b, F, C, I, kx0, kx1, ky0, ktop, kblack, use_floor=False):
     """Fingertip targets (n, 3) at times t given the hand-carried tips b (n, 3); with
     `use_floor` each raised pointwise to the key floor (the search's approximation; the
@@ -326,7 +326,7 @@ def plan_targets(t, b, F, C, I, kx0, kx1, ky0, ktop, kblack, use_floor=False):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def plan_deficit(t, p, F, I, kx0, kx1, ky0, ktop, kblack):
     """How far (mm) each planned target p (n, 3) is below the key floor of its piece."""
     n = t.shape[0]
@@ -471,6 +471,19 @@ def _chain_tip(qf, wR, wP, c_off, c_start, c_count, c_axis, c_src, c_scale, Jac)
         Jac[1, i] += c_scale[k] * (a[2] * r0 - a[0] * r2)
         Jac[2, i] += c_scale[k] * (a[0] * r1 - a[1] * r0)
     return p
+
+
+@njit(cache=True)
+def _chain_jacobians(qf, wR, wP, c_off, c_start, c_count, c_axis, c_src, c_scale):
+    """`_chain_tip`'s Jacobian (n, 3, nf) for n poses of one finger (qf (n, nf)) hanging
+    from the wrist frames (wR (n, 3, 3), wP (n, 3))."""
+    n, nf = qf.shape
+    out = np.empty((n, 3, nf))
+    Jac = np.empty((3, nf))
+    for i in range(n):
+        _chain_tip(qf[i], wR[i], wP[i], c_off, c_start, c_count, c_axis, c_src, c_scale, Jac)
+        out[i] = Jac
+    return out
 
 
 @njit(cache=True)
@@ -632,7 +645,7 @@ def _seg_resid(P, parents, tips, exk, kx0, kx1, ky0, ktop, kblack, wmidi, sw_seg
     return tot
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def hand_ik(t, qb, targets, wts, theta_src, theta_scale, parents, offsets, dof_start, dof_count,
             dof_axis, dof_joint, anc, tips, col, lam, lo, hi, iters, bmargin, seg_ex, kx0, kx1,
             ky0, ktop, kblack, wmidi, w_seg):
@@ -1274,14 +1287,14 @@ class _Planner:
         chain, qidx = self.traj.chains[f]
         P, Rw, _ = self.kin.fk(qb)
         b = np.ascontiguousarray(P[:, self.arm.tips[f]])
-        Jp = np.empty((len(t), len(qidx), 3))
-        Jac = np.empty((3, len(qidx)))
         lam = np.diag(self.traj.ik_lam(f))
-        for i in range(len(t)):
-            _chain_tip(np.ascontiguousarray(qb[i, qidx]), Rw[i, self.wrist], P[i, self.wrist],
-                       *chain, Jac)
-            Jp[i] = np.linalg.solve(Jac.T @ Jac + lam, Jac.T)
-        return b, np.ascontiguousarray(qb[:, qidx]), Jp
+        qf = np.ascontiguousarray(qb[:, qidx])
+        Jac = _chain_jacobians(qf, np.ascontiguousarray(Rw[:, self.wrist]),
+                               np.ascontiguousarray(P[:, self.wrist]), *chain)
+        JT = np.ascontiguousarray(np.swapaxes(Jac, 1, 2))
+        # stacked: the same products and solves per sample as one at a time
+        Jp = np.linalg.solve(JT @ Jac + lam, JT)
+        return b, qf, Jp
 
     def _search(self, f, kind, t_from, t_to, bed, top_prev, v, anchor, ex, H0):
         st = self.st
