@@ -91,6 +91,12 @@ def main() -> int:
               f"{music:.1f} s of motion)")
         print(f"  solve time            {wall:7.2f} s   = {wall / music:.3f} x music time "
               f"(target <= 0.100; CPU {cpu:.2f} s)")
+        hc = anim.hand_cpu_s
+        split = "; ".join(f"{'RL'[h]} keyframes {hc[h]['keyframes']:.2f} + trajectory "
+                          f"{hc[h]['trajectory']:.2f}" for h in sorted(hc) if hc[h])
+        print(f"  solve split (CPU s)   {split}; hands {anim.stage_s['hands']:.2f} s wall with "
+              f"{anim.workers} thread{'s' if anim.workers > 1 else ''}, sampling "
+              f"{anim.stage_s['sample']:.2f} s")
         print(f"  unreachable           {len(rows) - len(ok_rows):7d}   "
               + "; ".join(sorted({r['unreachable'] for r in rows if r.get('unreachable')})[:3]))
         print(f"  tip error             max {errs.max():.3f} mm  median {np.median(errs):.4f} mm "

@@ -377,7 +377,7 @@ def _ik_terms(q, theta_src, theta_scale, parents, offsets, dof_start, dof_count,
     return f, g, H
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def ik_objective(q, theta_src, theta_scale, parents, offsets, dof_start, dof_count, dof_axis,
                  dof_joint, anc, tips, seg_mass, seg_com, strength,
                  targets, w_tip, w_clear, clear_margin, bx0, bx1, by0, btop, wx0, wtop,
@@ -390,7 +390,7 @@ def ik_objective(q, theta_src, theta_scale, parents, offsets, dof_start, dof_cou
     return f, g
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def ik_gauss_newton(q0, lo, hi, iters, theta_src, theta_scale, parents, offsets, dof_start,
                     dof_count, dof_axis, dof_joint, anc, tips, seg_mass, seg_com, strength,
                     targets, w_tip, w_clear, clear_margin, bx0, bx1, by0, btop, wx0, wtop,

@@ -473,7 +473,7 @@ def _chain_tip(qf, wR, wP, c_off, c_start, c_count, c_axis, c_src, c_scale, Jac)
     return p
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _chain_jacobians(qf, wR, wP, c_off, c_start, c_count, c_axis, c_src, c_scale):
     """`_chain_tip`'s Jacobian (n, 3, nf) for n poses of one finger (qf (n, nf)) hanging
     from the wrist frames (wR (n, 3, 3), wP (n, 3))."""
@@ -580,7 +580,7 @@ def seg_floor(x, y, kx0, kx1, ky0, ktop, kblack, wmidi, ex_a, ex_b):
     return ktop[m - 21] + SEG_CLEAR_MM
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def seg_depths(pts, ex, kx0, kx1, ky0, ktop, kblack, wmidi):
     """How far (mm) each point (n, 3) is below the top of the key under it (keys ex[i, 0]
     and ex[i, 1] open; ≤ 0 when clear)."""
@@ -693,6 +693,14 @@ def hand_ik(t, qb, targets, wts, theta_src, theta_scale, parents, offsets, dof_s
     segj = np.full((ns, 2), -1, dtype=np.int64)
     segw = np.zeros(ns)
     Js = np.zeros((ns, m))
+    # per solved coordinate, the fingers whose tip (and segment points) it moves (bits)
+    cmask = np.zeros(m, dtype=np.int64)
+    for k in range(T):
+        c = col[theta_src[k]]
+        if c >= 0:
+            for f in range(nt):
+                if anc[dof_joint[k], tips[f]]:
+                    cmask[c] |= 1 << f
     for i in range(n):
         exk = seg_ex[i]
         use_seg = False
@@ -767,22 +775,34 @@ def hand_ik(t, qb, targets, wts, theta_src, theta_scale, parents, offsets, dof_s
                             r0 = P[jj, 0] - P[jk, 0]
                             r1 = P[jj, 1] - P[jk, 1]
                             Js[r_, c] += sws[r_ // NSEG] * ww * theta_scale[k] * (a[0] * r1 - a[1] * r0)
+            # gradient and Gauss-Newton matrix; the rows of one finger (its tip and
+            # segment points) are zero outside its own and the wrist's columns, so only
+            # the rows of the fingers both columns move are summed (the same sums)
             for r in range(m):
+                mr = cmask[r]
                 acc = 0.0
-                for a in range(3 * nt):
-                    acc += Jac[a, r] * e[a]
+                for f in range(nt):
+                    if (mr >> f) & 1:
+                        for a in range(3 * f, 3 * f + 3):
+                            acc += Jac[a, r] * e[a]
                 if nact > 0:
                     for a in range(ns):
-                        acc += Js[a, r] * es[a]
+                        if segj[a, 0] >= 0 and (mr >> (a // NSEG)) & 1:
+                            acc += Js[a, r] * es[a]
                 bv, b1, b2 = _barrier(q[idx[r]], lo[idx[r]], hi[idx[r]], bmargin[r])
                 g[r] = acc - lam[r] * (q[idx[r]] - qb[i, idx[r]]) - 0.5 * IK_BOUND_W * b1
                 for c in range(r, m):
+                    both = mr & cmask[c]
                     acc = 0.0
-                    for a in range(3 * nt):
-                        acc += Jac[a, r] * Jac[a, c]
-                    if nact > 0:
-                        for a in range(ns):
-                            acc += Js[a, r] * Js[a, c]
+                    if both != 0:
+                        for f in range(nt):
+                            if (both >> f) & 1:
+                                for a in range(3 * f, 3 * f + 3):
+                                    acc += Jac[a, r] * Jac[a, c]
+                        if nact > 0:
+                            for a in range(ns):
+                                if segj[a, 0] >= 0 and (both >> (a // NSEG)) & 1:
+                                    acc += Js[a, r] * Js[a, c]
                     H[r, c] = acc
                     H[c, r] = acc
                 H[r, r] += lam[r] + 0.5 * IK_BOUND_W * b2
@@ -894,7 +914,7 @@ def _approach_cost(H, phi, kind, t_from, t_to, bed, top_prev, v, ax, ay, exa, ex
     return cost
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def search_approach(H0, phi0, n_start, n_iter, seed, kind, t_from, t_to, bed, top_prev, v, ax,
                     ay, exa, exb, h_end, ts, b, qb, Jp, lo, hi, relaxed, pscale, kx0, kx1, ky0, ktop,
                     kblack, w_post, w_acc, w_lim, H_lo, H_hi):

@@ -1,0 +1,117 @@
+"""Bone solver speed work must not change the motion: the two hands solved in two threads
+give exactly the sequential result (from the main thread and from a worker thread, as
+the app calls it), progress still rises to the end and cancels, and the direct L-BFGS-B
+loop gives scipy's iterates bit for bit. (No test of wall time: the benchmark prints it.)"""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+import pytest
+
+from workbench.errors import Cancelled
+from workbench.model import Fingering
+from workbench.stages import Progress
+
+from pianocg_plugins.bone_solver import lbfgsb
+from pianocg_plugins.bone_solver.anatomy import build_arm
+from pianocg_plugins.bone_solver.exercises import scale_arpeggio_exercise
+from pianocg_plugins.bone_solver.keyframes import KeyboardSurface
+from pianocg_plugins.bone_solver.kinematics import Kinematics, ik_objective
+from pianocg_plugins.bone_solver.pipeline import animate, default_workers
+
+
+def _short(n_events=12):
+    score, fing = scale_arpeggio_exercise()
+    s = score.truncated(n_events)
+    return s, Fingering([fn for fn in fing.notes if fn.event < n_events], source="exercise")
+
+
+def _same(a, b):
+    for h in (0, 1):
+        assert np.array_equal(a.q[h], b.q[h])
+        assert np.array_equal(a.q_raw[h], b.q_raw[h])
+    assert np.array_equal(a.keys_down, b.keys_down)
+    assert np.array_equal(a.markers.positions, b.markers.positions, equal_nan=True)
+    assert [s.release_s for s in a.strikes] == [s.release_s for s in b.strikes]
+    assert [(s.note, s.unreachable) for s in a.unreachable] == \
+        [(s.note, s.unreachable) for s in b.unreachable]
+
+
+@pytest.fixture(scope="module")
+def short_pair():
+    score, fing = _short()
+    return score, fing, animate(score, fing, workers=1)
+
+
+def test_two_threads_give_the_sequential_motion(short_pair):
+    score, fing, seq = short_pair
+    par = animate(score, fing, workers=2)
+    assert seq.workers == 1 and par.workers == 2
+    _same(seq, par)
+    # both hands were solved, each with its own CPU account
+    assert set(par.hand_cpu_s) == {0, 1}
+    assert all(v["keyframes"] > 0 and v["trajectory"] > 0 for v in par.hand_cpu_s.values())
+
+
+def test_two_threads_from_a_worker_thread(short_pair):
+    """The app runs stages in a worker thread: the hands' threads start from there."""
+    score, fing, seq = short_pair
+    out = {}
+
+    def job():
+        try:
+            out["anim"] = animate(score, fing, workers=2)
+        except BaseException as e:  # pragma: no cover  (reported below)
+            out["error"] = e
+    t = threading.Thread(target=job)
+    t.start()
+    t.join(120)
+    assert "error" not in out and "anim" in out
+    _same(seq, out["anim"])
+
+
+def test_progress_rises_and_cancel_stops_both_hands():
+    score, fing = _short(8)
+    seen = []
+    animate(score, fing, workers=2, progress=Progress(lambda f, m: seen.append(f)))
+    assert seen and seen[-1] == 1.0
+    assert all(b >= a for a, b in zip(seen, seen[1:]))
+    p = Progress(lambda f, m: p.cancel())     # cancelled at its first report
+    with pytest.raises(Cancelled):
+        animate(score, fing, workers=2, progress=p)
+
+
+def test_default_workers_is_one_or_two():
+    assert default_workers() in (1, 2)
+
+
+def _problem():
+    """A keyframe objective of the left arm (contact, clearance, posture, gravity)."""
+    arm = build_arm("L")
+    kin = Kinematics(arm)
+    surf = KeyboardSurface()
+    rng = np.random.default_rng(1)
+    targets = np.array([400.0, 30.0, 0.0]) + rng.normal(0, 20, (5, 3))
+    extra = (targets, np.array([1.0, 0, 1, 0, 0]), np.array([0, 1.0, 0, 1, 1]), 3.0,
+             *surf.args(), arm.relaxed * 0.9, np.full(arm.n_q, 5.0), arm.relaxed,
+             arm.posture_scale, 1.0, 30.0, 1.0, 0.0)
+
+    def fg(q):
+        return ik_objective(q, *kin.objective_args(), *extra)
+    return fg, arm
+
+
+@pytest.mark.parametrize("maxiter", [1, 5, 20, 200])
+def test_direct_lbfgsb_is_scipys(maxiter):
+    fg, arm = _problem()
+    assert lbfgsb.direct_available()
+    x0 = np.clip(arm.relaxed + 0.3, arm.lo, arm.hi)
+    a = lbfgsb._direct(fg, x0, arm.lo, arm.hi, maxiter, 1e-9, 1e-6)
+    s = lbfgsb._scipy(fg, x0, arm.lo, arm.hi, maxiter, 1e-9, 1e-6)
+    assert np.array_equal(a.x, s.x)
+    assert (a.nit, a.nfev, a.fun) == (s.nit, s.nfev, s.fun)
+    assert a.fun < fg(x0)[0]
+    r = lbfgsb.minimize_lbfgsb(fg, x0, arm.lo, arm.hi, maxiter=maxiter, ftol=1e-9, gtol=1e-6)
+    assert np.array_equal(r.x, s.x)
