@@ -46,9 +46,9 @@ def _mm(a, b, out):
 
 
 @njit(cache=True)
-def _fk(theta, parents, offsets, dof_start, dof_count, dof_axis, Rw, P, A, Loc):
+def _fk(theta, parents, offsets, dof_start, dof_count, dof_axis, Rw, P, A, Loc, want_loc=True):
     """Fill world rotations Rw (J,3,3), positions P (J,3), world axes A (T,3) and local
-    rotations Loc (J,3,3) for one pose."""
+    rotations Loc (J,3,3) for one pose (Loc left alone unless `want_loc`)."""
     J = parents.shape[0]
     tmp = np.empty((3, 3))
     r = np.empty((3, 3))
@@ -66,9 +66,10 @@ def _fk(theta, parents, offsets, dof_start, dof_count, dof_axis, Rw, P, A, Loc):
                     + Rw[p, a, 2] * offsets[j, 2]
                 for b in range(3):
                     cur[a, b] = Rw[p, a, b]
-        for a in range(3):
-            for b in range(3):
-                Loc[j, a, b] = 1.0 if a == b else 0.0
+        if want_loc:
+            for a in range(3):
+                for b in range(3):
+                    Loc[j, a, b] = 1.0 if a == b else 0.0
         for k in range(dof_start[j], dof_start[j] + dof_count[j]):
             ax = dof_axis[k]
             for a in range(3):
@@ -76,15 +77,17 @@ def _fk(theta, parents, offsets, dof_start, dof_count, dof_axis, Rw, P, A, Loc):
             _rot(ax, theta[k], r)
             _mm(cur, r, tmp)
             cur[:, :] = tmp
-            _mm(Loc[j], r, tmp)
-            Loc[j, :, :] = tmp
+            if want_loc:
+                _mm(Loc[j], r, tmp)
+                Loc[j, :, :] = tmp
         Rw[j, :, :] = cur
 
 
 @njit(cache=True)
 def _pose(q, theta_src, theta_scale, parents, offsets, dof_start, dof_count, dof_axis):
-    """World positions, rotations, joint axes and local rotations for the parameters q
-    (each joint angle is a scaled copy of one parameter)."""
+    """World positions, rotations and joint axes for the parameters q (each joint angle
+    is a scaled copy of one parameter); the fourth array (local rotations) is not filled:
+    no caller of one pose needs it."""
     T = theta_src.shape[0]
     J = parents.shape[0]
     theta = np.empty(T)
@@ -94,7 +97,7 @@ def _pose(q, theta_src, theta_scale, parents, offsets, dof_start, dof_count, dof
     Rw = np.empty((J, 3, 3))
     Loc = np.empty((J, 3, 3))
     A = np.empty((T, 3))
-    _fk(theta, parents, offsets, dof_start, dof_count, dof_axis, Rw, P, A, Loc)
+    _fk(theta, parents, offsets, dof_start, dof_count, dof_axis, Rw, P, A, Loc, False)
     return P, Rw, A, Loc
 
 
@@ -119,6 +122,24 @@ def fk_batch_kernel_nogil(thetas, parents, offsets, dof_start, dof_count, dof_ax
     return fk_batch_kernel(thetas, parents, offsets, dof_start, dof_count, dof_axis)
 
 
+@njit(cache=True, nogil=True)
+def points_batch_kernel(thetas, parents, offsets, dof_start, dof_count, dof_axis):
+    """Joint positions only (n, J, 3): `fk_batch_kernel`'s P without the two rotation
+    arrays (most callers need the points, and a long batch of rotations is mostly memory
+    traffic)."""
+    n = thetas.shape[0]
+    J = parents.shape[0]
+    T = dof_axis.shape[0]
+    out = np.empty((n, J, 3))
+    Rw = np.empty((J, 3, 3))
+    Loc = np.empty((J, 3, 3))
+    A = np.empty((T, 3))
+    for i in range(n):
+        _fk(thetas[i], parents, offsets, dof_start, dof_count, dof_axis, Rw, out[i], A, Loc,
+            False)
+    return out
+
+
 # batches at least this long run without the GIL
 NOGIL_BATCH = 512
 
@@ -135,7 +156,7 @@ def tips_batch_kernel(thetas, parents, offsets, dof_start, dof_count, dof_axis, 
     Loc = np.empty((J, 3, 3))
     A = np.empty((T, 3))
     for i in range(n):
-        _fk(thetas[i], parents, offsets, dof_start, dof_count, dof_axis, Rw, P, A, Loc)
+        _fk(thetas[i], parents, offsets, dof_start, dof_count, dof_axis, Rw, P, A, Loc, False)
         for f in range(tips.shape[0]):
             out[i, f] = P[tips[f]]
     return out
@@ -188,7 +209,7 @@ def gravity_batch_kernel(thetas, parents, offsets, dof_start, dof_count, dof_axi
     mu = np.empty((J, 3))
     c = np.empty(3)
     for i in range(n):
-        _fk(thetas[i], parents, offsets, dof_start, dof_count, dof_axis, Rw, P, A, Loc)
+        _fk(thetas[i], parents, offsets, dof_start, dof_count, dof_axis, Rw, P, A, Loc, False)
         _moments(P, Rw, seg_mass, seg_com, parents, mu)
         for k in range(T):
             _cross(A[k], mu[dof_joint[k]], c)
@@ -336,27 +357,33 @@ def _ik_terms(q, theta_src, theta_scale, parents, offsets, dof_start, dof_count,
             _cross(A[k], mu[dof_joint[k]], c)
             tau[k] = -G_MM * c[2]
             f += w_grav * (tau[k] / strength[k]) ** 2
-        inner = np.empty(3)
         dtau = np.zeros(Q)
         for k in range(T):
             coef = 2.0 * w_grav * tau[k] / (strength[k] * strength[k])
             jk = dof_joint[k]
             dtau[:] = 0.0
+            # only the z of a x (b x m) is needed: the x and y of b x m, written out as
+            # `_cross` computes them (the same products, so the same numbers)
+            ak0, ak1, ak2 = A[k, 0], A[k, 1], A[k, 2]
+            m0, m1, m2 = mu[jk, 0], mu[jk, 1], mu[jk, 2]
+            kx = ak1 * m2 - ak2 * m1          # (A[k] x mu[jk]) x, y
+            ky = ak2 * m0 - ak0 * m2
             for l in range(T):
                 il = dof_joint[l]
                 if anc[il, jk]:
                     if il == jk and l > k:
-                        _cross(A[l], mu[jk], inner)
-                        _cross(A[k], inner, c)
+                        i0 = A[l, 1] * m2 - A[l, 2] * m1
+                        i1 = A[l, 2] * m0 - A[l, 0] * m2
+                        cz = ak0 * i1 - ak1 * i0
                     else:
-                        _cross(A[k], mu[jk], inner)
-                        _cross(A[l], inner, c)
+                        cz = A[l, 0] * ky - A[l, 1] * kx
                 elif anc[jk, il]:
-                    _cross(A[l], mu[il], inner)
-                    _cross(A[k], inner, c)
+                    i0 = A[l, 1] * mu[il, 2] - A[l, 2] * mu[il, 1]
+                    i1 = A[l, 2] * mu[il, 0] - A[l, 0] * mu[il, 2]
+                    cz = ak0 * i1 - ak1 * i0
                 else:
                     continue
-                dtau[theta_src[l]] += -G_MM * c[2] * theta_scale[l]
+                dtau[theta_src[l]] += -G_MM * cz * theta_scale[l]
             for i in range(Q):
                 g[i] += coef * dtau[i]
             if want_h:
@@ -364,7 +391,8 @@ def _ik_terms(q, theta_src, theta_scale, parents, offsets, dof_start, dof_count,
                 for i in range(Q):
                     if dtau[i] != 0.0:
                         for j in range(Q):
-                            H[i, j] += wk * dtau[i] * dtau[j]
+                            if dtau[j] != 0.0:     # (a zero term would add nothing)
+                                H[i, j] += wk * dtau[i] * dtau[j]
     for i in range(Q):
         d = q[i] - q_prev[i]
         f += w_prev[i] * d * d
@@ -487,6 +515,10 @@ class Kinematics:
         th = self.thetas(q)
         kernel = fk_batch_kernel_nogil if len(th) >= NOGIL_BATCH else fk_batch_kernel
         return kernel(th, *self._geom)
+
+    def points(self, q: np.ndarray) -> np.ndarray:
+        """Joint positions (n, J, 3), the same as `fk(q)[0]`."""
+        return points_batch_kernel(self.thetas(q), *self._geom)
 
     def tips_of(self, q: np.ndarray) -> np.ndarray:
         """Fingertips (n, 5, 3), thumb..little."""

@@ -718,7 +718,7 @@ def hand_ik(t, qb, targets, wts, theta_src, theta_scale, parents, offsets, dof_s
         # objective and residual at q
         for k in range(T):
             theta[k] = q[theta_src[k]] * theta_scale[k]
-        _fk(theta, parents, offsets, dof_start, dof_count, dof_axis, Rw, P, A, Loc)
+        _fk(theta, parents, offsets, dof_start, dof_count, dof_axis, Rw, P, A, Loc, False)
         for f in range(nt):
             sw[f] = np.sqrt(wts[i, f])
             for a in range(3):
@@ -829,7 +829,7 @@ def hand_ik(t, qb, targets, wts, theta_src, theta_scale, parents, offsets, dof_s
                     qn[k] = min(max(q[k] + dq[j], lo[k]), hi[k])
                 for k in range(T):
                     theta[k] = qn[theta_src[k]] * theta_scale[k]
-                _fk(theta, parents, offsets, dof_start, dof_count, dof_axis, Rw, P, A, Loc)
+                _fk(theta, parents, offsets, dof_start, dof_count, dof_axis, Rw, P, A, Loc, False)
                 fn = 0.0
                 for f in range(nt):
                     for a in range(3):
@@ -850,7 +850,7 @@ def hand_ik(t, qb, targets, wts, theta_src, theta_scale, parents, offsets, dof_s
                 # restore the kinematics of q
                 for k in range(T):
                     theta[k] = q[theta_src[k]] * theta_scale[k]
-                _fk(theta, parents, offsets, dof_start, dof_count, dof_axis, Rw, P, A, Loc)
+                _fk(theta, parents, offsets, dof_start, dof_count, dof_axis, Rw, P, A, Loc, False)
                 break
             big = 0.0
             for k in range(Q):
@@ -1042,14 +1042,15 @@ class HandTrajectory:
         return q
 
     def targets(self, t: np.ndarray, qb: np.ndarray | None = None):
-        """Planned fingertip targets {finger: (n, 3)} and the base pose's wrist frames."""
+        """Planned fingertip targets {finger: (n, 3)}, the base pose's joint positions, and
+        None (once the wrist frames: no caller needs them)."""
         t = np.asarray(t, float)
         qb = self.base(t) if qb is None else qb
-        P, Rw, _ = self.kin.fk(np.clip(qb, self.arm.lo, self.arm.hi))
+        P = self.kin.points(np.clip(qb, self.arm.lo, self.arm.hi))
         out = {}
         for f in range(5):
             out[f] = self._finger_targets(f, t, np.ascontiguousarray(P[:, self.arm.tips[f]]))
-        return out, P, Rw
+        return out, P, None
 
     def _finger_targets(self, f: int, t: np.ndarray, b: np.ndarray) -> np.ndarray:
         tg = plan_targets(t, b, *self.plans[f].arrays(), *key_arrays())
@@ -1165,10 +1166,15 @@ class HandTrajectory:
         `before` its strike (the tip goes in first) until EX_AFTER_S after the tip is back
         above it (consecutive keystrokes alternate between the two slots)."""
         out = np.full((len(t), 2), -1, dtype=np.int64)
+        ordered = len(t) < 2 or bool(np.all(t[1:] >= t[:-1]))
         for i, e in enumerate(self.engagements.get(f, [])):
             t_out = max(e.t_out, e.strike.release_s)
-            sel = (t >= e.strike.time_s - before) & (t <= t_out + EX_AFTER_S)
-            out[sel, i % 2] = e.strike.midi
+            lo, hi = e.strike.time_s - before, t_out + EX_AFTER_S
+            if ordered:   # the same samples, found by bisection
+                out[np.searchsorted(t, lo, "left"):np.searchsorted(t, hi, "right"), i % 2] = \
+                    e.strike.midi
+            else:
+                out[(t >= lo) & (t <= hi), i % 2] = e.strike.midi
         return out
 
     def engaged(self, f: int, t: np.ndarray) -> np.ndarray:
@@ -1487,13 +1493,18 @@ def _whittaker3(y: np.ndarray, w: np.ndarray, lam: float) -> np.ndarray:
 def _key_window(traj: HandTrajectory, f: int, t: np.ndarray) -> np.ndarray:
     """1 from SMOOTH_PRE_S before each strike of finger f (its final descent) until
     SMOOTH_POST_S after the tip is back above the key, falling C2-smoothly to 0 over
-    SMOOTH_RAMP_S."""
+    SMOOTH_RAMP_S. t ascending."""
     out = np.zeros(len(t))
     for e in traj.engagements.get(f, []):
         a = e.strike.time_s - SMOOTH_PRE_S
         z = max(e.strike.release_s, e.strike.time_s + e.tau, e.t_out) + SMOOTH_POST_S
-        d = np.maximum(np.maximum(a - t, t - z), 0.0)
-        out = np.maximum(out, 1.0 - _minjerk(d / SMOOTH_RAMP_S))
+        # (t sorted) beyond the ramps the window is 0 and changes nothing: skip those
+        # samples (a little margin keeps every sample of the ramps)
+        i0 = np.searchsorted(t, a - SMOOTH_RAMP_S - 1e-6, "left")
+        i1 = np.searchsorted(t, z + SMOOTH_RAMP_S + 1e-6, "right")
+        ts = t[i0:i1]
+        d = np.maximum(np.maximum(a - ts, ts - z), 0.0)
+        out[i0:i1] = np.maximum(out[i0:i1], 1.0 - _minjerk(d / SMOOTH_RAMP_S))
     return out
 
 
@@ -1536,7 +1547,7 @@ def smooth_hand(traj: HandTrajectory, t_end: float, rate: float = SMOOTH_RATE_HZ
     for f in range(5):
         seg = np.ascontiguousarray(traj.open_keys(f, t))
         ex.append((np.ascontiguousarray(traj.open_keys(f, t, EX_BEFORE_S)), seg, seg, seg))
-    Pi, _, _ = traj.kin.fk(np.clip(q, arm.lo, arm.hi))
+    Pi = traj.kin.points(np.clip(q, arm.lo, arm.hi))
     di = [[seg_depths(np.ascontiguousarray(p), e, *ka) for p, e in zip(points(Pi, f), ex[f])]
           for f in range(5)]
     del Pi
@@ -1554,7 +1565,7 @@ def smooth_hand(traj: HandTrajectory, t_end: float, rate: float = SMOOTH_RATE_HZ
             break
         qs = qb.copy()
         qs[:, ik] = np.clip(qb[:, ik] + out, arm.lo[ik], arm.hi[ik])
-        P, _, _ = traj.kin.fk(qs)
+        P = traj.kin.points(qs)
         todo = set()
         for f in range(5):
             bad = np.zeros(len(t), bool)
@@ -1583,7 +1594,7 @@ def arm_lifts(traj: HandTrajectory, frames: list[Keyframe], st: TrajectorySettin
     use = bump >= 0.3
     t = (traj.T[:-1, None] + s[None, use] * np.diff(traj.T)[:, None]).ravel()
     qb = np.clip(traj.base(t), traj.arm.lo, traj.arm.hi)
-    P, _, _ = traj.kin.fk(qb)
+    P = traj.kin.points(qb)
     busy = np.zeros((len(t), 5), bool)
     for kf in frames:
         for f, s_ in kf.strikes.items():
@@ -1617,7 +1628,7 @@ def clearance_lifts(traj: HandTrajectory, rate: float = 200.0, window_s: float =
     t_end = t_end if t_end is not None else float(traj.T[-1]) + 1.0
     t = np.arange(float(traj.T[0]) - 1.0, t_end, 1.0 / rate)
     qb = np.clip(traj.base(t), traj.arm.lo, traj.arm.hi)
-    P, _, _ = traj.kin.fk(qb)
+    P = traj.kin.points(qb)
     hw = max(int(round(window_s * rate)), 1)
     u = np.linspace(-2.0, 2.0, 2 * hw + 1)
     au = np.abs(u)
@@ -1656,7 +1667,7 @@ def _shorten_holds(traj: HandTrajectory, st: TrajectorySettings) -> set[int]:
         return set()
     t = np.unique(np.concatenate(spans))
     _, res = traj.q(t, with_residual=True)
-    P, _, _ = traj.kin.fk(np.clip(traj.base(t), traj.arm.lo, traj.arm.hi))
+    P = traj.kin.points(np.clip(traj.base(t), traj.arm.lo, traj.arm.hi))
     changed = set()
     for f, engs in traj.engagements.items():
         b = P[:, traj.arm.tips[f]]
