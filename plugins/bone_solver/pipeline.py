@@ -191,7 +191,7 @@ def _animate(score, fingering, rate, preset, loudness_scale, multistart, iterati
     times = np.arange(n) / rate
     anim = Animation(hands, strikes, unreachable, rate, times, offset)
     ts = time.perf_counter()
-    _sample(anim)
+    _sample(anim, workers)
     anim.solve_s = time.perf_counter() - t0
     anim.hand_cpu_s, anim.workers = hand_cpu, workers
     anim.stage_s = {"hands": t_hands, "sample": time.perf_counter() - ts}
@@ -203,10 +203,32 @@ def _rest_q(hs: HandSolve, n: int) -> np.ndarray:
     return np.repeat(hs.arm.relaxed[None], n, axis=0)
 
 
-def _sample(anim: Animation) -> None:
-    """Sample both hands at the frame times: Motion (one skeleton), keys, markers."""
+def _sample_hand(anim: Animation, h: int):
+    """One hand at the frame times: its raw and clamped joints, its keys' depressions,
+    its joints' local rotations and its virtual markers."""
+    hs = anim.hands[h]
+    times = anim.times
+    if hs.traj is not None:
+        q_raw = hs.traj.q(times, clamp=False)
+        down = hs.traj.keys_down(times)
+    else:
+        q_raw, down = _rest_q(hs, len(times)), {}
+    q = np.clip(q_raw, hs.arm.lo, hs.arm.hi)
+    P, Rw, Loc = hs.kin.fk(q)
+    mn, mp = arm_markers(hs.arm, P, Rw)
+    return q_raw, q, down, Loc, mn, mp
+
+
+def _sample(anim: Animation, workers: int = 1) -> None:
+    """Sample both hands at the frame times (with two workers, the hands at the same
+    time): Motion (one skeleton), keys, markers."""
     times = anim.times
     n = len(times)
+    if workers >= 2:
+        with ThreadPoolExecutor(max_workers=2, thread_name_prefix="bone-sample") as ex:
+            parts = list(ex.map(lambda h: _sample_hand(anim, h), (0, 1)))
+    else:
+        parts = [_sample_hand(anim, h) for h in (0, 1)]
     names = ["Pianist"]
     parents = [-1]
     arms = [anim.hands[h].arm for h in (0, 1)]
@@ -221,15 +243,10 @@ def _sample(anim: Animation) -> None:
     for h in (0, 1):
         hs = anim.hands[h]
         arm = hs.arm
-        if hs.traj is not None:
-            q_raw = hs.traj.q(times, clamp=False)
-            for midi, depth in hs.traj.keys_down(times).items():
-                keys_down[:, midi - 21] = np.maximum(keys_down[:, midi - 21], depth)
-        else:
-            q_raw = _rest_q(hs, n)
-        q = np.clip(q_raw, arm.lo, arm.hi)
+        q_raw, q, down, Loc, mn, mp = parts[h]
+        for midi, depth in down.items():
+            keys_down[:, midi - 21] = np.maximum(keys_down[:, midi - 21], depth)
         anim.q[h], anim.q_raw[h] = q, q_raw
-        P, Rw, Loc = hs.kin.fk(q)
         base = len(names)
         names += arm.names
         parents += [0 if p < 0 else p + base for p in arm.parents]
@@ -239,7 +256,6 @@ def _sample(anim: Animation) -> None:
         rot_blocks.append(Loc)
         radii += list(arm.radius)
         kinds += arm.kind
-        mn, mp = arm_markers(arm, P, Rw)
         marker_names += mn
         marker_pos.append(mp)
     skel = Skeleton(names, np.array(parents), np.array(offsets))
