@@ -1647,8 +1647,11 @@ def clearance_lifts(traj: HandTrajectory, rate: float = 200.0, window_s: float =
         for e in traj.engagements.get(f, []):
             a = e.strike.time_s
             z = max(e.strike.release_s, a + e.tau)
-            dist = np.maximum(np.maximum(a - t, t - z), 0.0)
-            mask = np.minimum(mask, _minjerk(dist / LIFT_GUARD_S))
+            # only the samples within the guard (elsewhere the factor is 1)
+            i0 = np.searchsorted(t, a - LIFT_GUARD_S - 1e-6, "left")
+            i1 = np.searchsorted(t, z + LIFT_GUARD_S + 1e-6, "right")
+            dist = np.maximum(np.maximum(a - t[i0:i1], t[i0:i1] - z), 0.0)
+            mask[i0:i1] = np.minimum(mask[i0:i1], _minjerk(dist / LIFT_GUARD_S))
         traj.lifts[f] = make_interp_spline(t, E * mask, k=3)
 
 
