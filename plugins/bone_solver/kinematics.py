@@ -405,7 +405,7 @@ def _ik_terms(q, theta_src, theta_scale, parents, offsets, dof_start, dof_count,
     return f, g, H
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def ik_objective(q, theta_src, theta_scale, parents, offsets, dof_start, dof_count, dof_axis,
                  dof_joint, anc, tips, seg_mass, seg_com, strength,
                  targets, w_tip, w_clear, clear_margin, bx0, bx1, by0, btop, wx0, wtop,

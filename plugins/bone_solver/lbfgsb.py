@@ -67,7 +67,8 @@ def _direct(fun_and_grad, x0, lo, hi, maxiter, ftol, gtol, maxcor=10, maxls=20):
         _setulb(m, x, low, upp, nbd, f, g, factr, gtol, wa, iwa, task, lsave, isave, dsave,
                 maxls, ln_task)
         if task[0] == 3:
-            if not np.array_equal(x, last_x):
+            # (np.array_equal for two arrays of one shape, without its checks)
+            if not (x == last_x).all():
                 last_x = x.copy()
                 last_f, last_g = fun_and_grad(x.copy())
                 nfev += 1

@@ -4,12 +4,12 @@
 `Animation` holding the per-hand trajectories, the strikes, the sampled `Motion` (one
 skeleton: a fixed torso root, both arms) and the virtual markers `Capture`.
 
-The two hands are solved at the same time, one thread each (`workers=2`, the default on
-a machine with two or more cores): the heavy compiled kernels release the GIL, and the
-hands share nothing but the strikes list, each hand reading and changing only its own
-strikes, so the result is bit-identical to solving them one after the other
-(`workers=1`, also used on a one-core machine). Threads, not processes: `animate` runs
-in a worker thread of the Qt app, where fork is unsafe.
+The two hands are solved at the same time, one thread each (`workers=2`, the default
+when two cores are free: `default_workers`): the long compiled kernels release the GIL,
+and the hands share nothing but the strikes list, each hand reading and changing only
+its own strikes, so the result is bit-identical to solving them one after the other
+(`workers=1`, also used on a one-core or busy machine). Threads, not processes:
+`animate` runs in a worker thread of the Qt app, where fork is unsafe.
 """
 
 from __future__ import annotations
@@ -75,13 +75,28 @@ def _with_blas_limited(fn):
         return fn()
 
 
+def _others_running() -> int | None:
+    """Runnable threads of the whole machine other than this one, now (Linux), or None."""
+    try:
+        with open("/proc/loadavg") as f:
+            return max(int(f.read().split()[3].split("/")[0]) - 1, 0)
+    except (OSError, ValueError, IndexError):  # pragma: no cover  (not Linux)
+        return None
+
+
 def default_workers() -> int:
-    """Threads for the two hands: 2 when the process may use two or more cores, else 1."""
+    """Threads for the two hands: 2 when two cores are free for this process, else 1.
+
+    On a machine whose cores are busy with other work, the second thread brings nothing
+    (the process gets its share of the CPU however many threads it runs) and costs the
+    hand-overs of the GIL, so the hands are then solved one after the other."""
     try:
         n = len(os.sched_getaffinity(0))
     except (AttributeError, OSError):  # pragma: no cover  (not Linux)
         n = os.cpu_count() or 1
-    return 2 if n >= 2 else 1
+    busy = _others_running()
+    free = n - (busy or 0)
+    return 2 if n >= 2 and free >= 2 else 1
 
 
 def animate(score: Score, fingering: Fingering, *, rate: float = 120.0, preset: str = "medium",

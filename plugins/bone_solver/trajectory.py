@@ -473,7 +473,7 @@ def _chain_tip(qf, wR, wP, c_off, c_start, c_count, c_axis, c_src, c_scale, Jac)
     return p
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def _chain_jacobians(qf, wR, wP, c_off, c_start, c_count, c_axis, c_src, c_scale):
     """`_chain_tip`'s Jacobian (n, 3, nf) for n poses of one finger (qf (n, nf)) hanging
     from the wrist frames (wR (n, 3, 3), wP (n, 3))."""
