@@ -46,14 +46,16 @@ def _mm(a, b, out):
 
 
 @njit(cache=True)
-def _fk(theta, parents, offsets, dof_start, dof_count, dof_axis, Rw, P, A, Loc, want_loc=True):
+def _fk(theta, parents, offsets, dof_start, dof_count, dof_axis, Rw, P, A, Loc, want_loc=True,
+        j0=0):
     """Fill world rotations Rw (J,3,3), positions P (J,3), world axes A (T,3) and local
-    rotations Loc (J,3,3) for one pose (Loc left alone unless `want_loc`)."""
+    rotations Loc (J,3,3) for one pose (Loc left alone unless `want_loc`); from joint j0
+    on only (the joints before it, and their axes, already hold this pose's values)."""
     J = parents.shape[0]
     tmp = np.empty((3, 3))
     r = np.empty((3, 3))
     cur = np.empty((3, 3))
-    for j in range(J):
+    for j in range(j0, J):
         p = parents[j]
         if p < 0:
             for a in range(3):

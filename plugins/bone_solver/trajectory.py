@@ -556,7 +556,7 @@ NSEG = 4                 # DIP, distal middle, PIP, and the tip itself
 SEG_BEFORE_S = 0.002     # a finger's segments may enter its key only from (just before) the strike
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def seg_floor(x, y, kx0, kx1, ky0, ktop, kblack, wmidi, ex_a, ex_b):
     """Lowest height of a finger segment point at (x, y): SEG_CLEAR_MM above the top of
     the key under it (a black key's box grown by SEG_GROW_MM, else the white key's), none (−1e3)
@@ -594,7 +594,7 @@ def seg_depths(pts, ex, kx0, kx1, ky0, ktop, kblack, wmidi):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _seg_point(P, parents, tip, p, out):
     """Point p (0 DIP, 1 distal middle, 2 PIP, 3 tip) of the finger ending at joint `tip`; returns
     the joint(s) it hangs from (a, b) with weights (a gets 1 − w, b gets w)."""
@@ -701,6 +701,12 @@ def hand_ik(t, qb, targets, wts, theta_src, theta_scale, parents, offsets, dof_s
             for f in range(nt):
                 if anc[dof_joint[k], tips[f]]:
                     cmask[c] |= 1 << f
+    # the joints before the first one with a solved coordinate (shoulder to forearm) keep
+    # the sample's pose: a trial step recomputes the kinematics from there on
+    j_first = J_
+    for k in range(T):
+        if col[theta_src[k]] >= 0:
+            j_first = min(j_first, dof_joint[k])
     for i in range(n):
         exk = seg_ex[i]
         use_seg = False
@@ -829,7 +835,8 @@ def hand_ik(t, qb, targets, wts, theta_src, theta_scale, parents, offsets, dof_s
                     qn[k] = min(max(q[k] + dq[j], lo[k]), hi[k])
                 for k in range(T):
                     theta[k] = qn[theta_src[k]] * theta_scale[k]
-                _fk(theta, parents, offsets, dof_start, dof_count, dof_axis, Rw, P, A, Loc, False)
+                _fk(theta, parents, offsets, dof_start, dof_count, dof_axis, Rw, P, A, Loc, False,
+                    j_first)
                 fn = 0.0
                 for f in range(nt):
                     for a in range(3):
@@ -850,7 +857,8 @@ def hand_ik(t, qb, targets, wts, theta_src, theta_scale, parents, offsets, dof_s
                 # restore the kinematics of q
                 for k in range(T):
                     theta[k] = q[theta_src[k]] * theta_scale[k]
-                _fk(theta, parents, offsets, dof_start, dof_count, dof_axis, Rw, P, A, Loc, False)
+                _fk(theta, parents, offsets, dof_start, dof_count, dof_axis, Rw, P, A, Loc, False,
+                    j_first)
                 break
             big = 0.0
             for k in range(Q):
