@@ -94,8 +94,10 @@ def main() -> int:
         hc = anim.hand_cpu_s
         split = "; ".join(f"{'RL'[h]} keyframes {hc[h]['keyframes']:.2f} + trajectory "
                           f"{hc[h]['trajectory']:.2f}" for h in sorted(hc) if hc[h])
+        busy = ("" if anim.others_running is None else
+                f" ({anim.others_running} other runnable threads on the machine at the start)")
         print(f"  solve split (CPU s)   {split}; hands {anim.stage_s['hands']:.2f} s wall with "
-              f"{anim.workers} thread{'s' if anim.workers > 1 else ''}, sampling "
+              f"{anim.workers} thread{'s' if anim.workers > 1 else ''}{busy}, sampling "
               f"{anim.stage_s['sample']:.2f} s")
         print(f"  unreachable           {len(rows) - len(ok_rows):7d}   "
               + "; ".join(sorted({r['unreachable'] for r in rows if r.get('unreachable')})[:3]))

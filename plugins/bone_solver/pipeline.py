@@ -62,6 +62,7 @@ class Animation:
     hand_cpu_s: dict[int, dict[str, float]] = field(default_factory=dict)
     stage_s: dict[str, float] = field(default_factory=dict)
     workers: int = 1
+    others_running: int | None = None   # other runnable threads when `workers` was chosen
 
 
 def _with_blas_limited(fn):
@@ -106,10 +107,13 @@ def animate(score: Score, fingering: Fingering, *, rate: float = 120.0, preset: 
             workers: int | None = None) -> Animation:
     """Solve both hands and sample the motion. `workers`: 1 solves the hands one after
     the other, 2 at the same time (same result); None: `default_workers()`."""
+    others = _others_running() if workers is None else None
     workers = default_workers() if workers is None else max(1, min(int(workers), 2))
-    return _with_blas_limited(lambda: _animate(
+    anim = _with_blas_limited(lambda: _animate(
         score, fingering, rate, preset, loudness_scale, multistart, iterations, seed,
         tempo_bpm, anatomy, fingering_path, progress, workers))
+    anim.others_running = others
+    return anim
 
 
 class _Aborted(Exception):
