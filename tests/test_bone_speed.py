@@ -83,8 +83,12 @@ def test_progress_rises_and_cancel_stops_both_hands():
         animate(score, fing, workers=2, progress=p)
 
 
-def test_default_workers_is_one_or_two():
+def test_default_workers_need_two_free_cores():
+    import os
     assert default_workers() in (1, 2)
+    two = len(os.sched_getaffinity(0)) >= 2
+    assert default_workers(0) == (2 if two else 1)
+    assert default_workers(64) == 1          # a busy machine: one after the other
 
 
 def _problem():

@@ -76,17 +76,25 @@ def _with_blas_limited(fn):
         return fn()
 
 
-def _others_running() -> int | None:
-    """Runnable threads of the whole machine other than this one, now (Linux), or None."""
+def _others_running(samples: int = 3, gap_s: float = 0.004) -> int | None:
+    """Runnable threads of the whole machine other than this one (Linux), or None: the
+    least of a few looks a few ms apart (a busy process is runnable in every look, a
+    passing one in few)."""
+    seen = []
     try:
-        with open("/proc/loadavg") as f:
-            return max(int(f.read().split()[3].split("/")[0]) - 1, 0)
+        for i in range(samples):
+            if i:
+                time.sleep(gap_s)
+            with open("/proc/loadavg") as f:
+                seen.append(max(int(f.read().split()[3].split("/")[0]) - 1, 0))
     except (OSError, ValueError, IndexError):  # pragma: no cover  (not Linux)
         return None
+    return min(seen)
 
 
-def default_workers() -> int:
-    """Threads for the two hands: 2 when two cores are free for this process, else 1.
+def default_workers(others: int | None = None) -> int:
+    """Threads for the two hands: 2 when two cores are free for this process, else 1
+    (`others`: the other runnable threads, looked up when not given).
 
     On a machine whose cores are busy with other work, the second thread brings nothing
     (the process gets its share of the CPU however many threads it runs) and costs the
@@ -95,7 +103,7 @@ def default_workers() -> int:
         n = len(os.sched_getaffinity(0))
     except (AttributeError, OSError):  # pragma: no cover  (not Linux)
         n = os.cpu_count() or 1
-    busy = _others_running()
+    busy = _others_running() if others is None else others
     free = n - (busy or 0)
     return 2 if n >= 2 and free >= 2 else 1
 
@@ -108,7 +116,7 @@ def animate(score: Score, fingering: Fingering, *, rate: float = 120.0, preset: 
     """Solve both hands and sample the motion. `workers`: 1 solves the hands one after
     the other, 2 at the same time (same result); None: `default_workers()`."""
     others = _others_running() if workers is None else None
-    workers = default_workers() if workers is None else max(1, min(int(workers), 2))
+    workers = default_workers(others) if workers is None else max(1, min(int(workers), 2))
     anim = _with_blas_limited(lambda: _animate(
         score, fingering, rate, preset, loudness_scale, multistart, iterations, seed,
         tempo_bpm, anatomy, fingering_path, progress, workers))
