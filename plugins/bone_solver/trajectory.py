@@ -325,7 +325,7 @@ def _target_piece(t, k, F, C, I, bx, by, bz, kx0, kx1, ky0, ktop, kblack, out,
     out[2] = z
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def plan_targets(t, b, F, C, I, kx0, kx1, ky0, ktop, kblack, use_floor=False):
     """Fingertip targets (n, 3) at times t given the hand-carried tips b (n, 3); with
     `use_floor` each raised pointwise to the key floor (the search's approximation; the
@@ -347,7 +347,7 @@ def plan_targets(t, b, F, C, I, kx0, kx1, ky0, ktop, kblack, use_floor=False):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def plan_deficit(t, p, F, I, kx0, kx1, ky0, ktop, kblack):
     """How far (mm) each planned target p (n, 3) is below the key floor of its piece."""
     n = t.shape[0]
@@ -495,6 +495,19 @@ def _chain_tip(qf, wR, wP, c_off, c_start, c_count, c_axis, c_src, c_scale, Jac)
 
 
 @njit(cache=True)
+def _chain_jacobians(qf, wR, wP, c_off, c_start, c_count, c_axis, c_src, c_scale):
+    """`_chain_tip`'s Jacobian (n, 3, nf) for n poses of one finger (qf (n, nf)) hanging
+    from the wrist frames (wR (n, 3, 3), wP (n, 3))."""
+    n, nf = qf.shape
+    out = np.empty((n, 3, nf))
+    Jac = np.empty((3, nf))
+    for i in range(n):
+        _chain_tip(qf[i], wR[i], wP[i], c_off, c_start, c_count, c_axis, c_src, c_scale, Jac)
+        out[i] = Jac
+    return out
+
+
+@njit(cache=True)
 def _masked_solve(H, g, mu, free, L, x):
     """x = (H + mu·diag(H + 1))⁻¹ g over the free coordinates (x = 0 elsewhere), by an
     in-place Cholesky factorisation (H symmetric positive definite)."""
@@ -564,7 +577,7 @@ NSEG = 4                 # DIP, distal middle, PIP, and the tip itself
 SEG_BEFORE_S = 0.002     # a finger's segments may enter its key only from (just before) the strike
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def seg_floor(x, y, kx0, kx1, ky0, ktop, kblack, wmidi, ex_a, ex_b):
     """Lowest height of a finger segment point at (x, y): SEG_CLEAR_MM above the top of
     the key under it (a black key's box grown by SEG_GROW_MM, else the white key's), none (−1e3)
@@ -588,7 +601,7 @@ def seg_floor(x, y, kx0, kx1, ky0, ktop, kblack, wmidi, ex_a, ex_b):
     return ktop[m - 21] + SEG_CLEAR_MM
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def seg_depths(pts, ex, kx0, kx1, ky0, ktop, kblack, wmidi):
     """How far (mm) each point (n, 3) is below the top of the key under it (keys ex[i, 0]
     and ex[i, 1] open; ≤ 0 when clear)."""
@@ -602,7 +615,7 @@ def seg_depths(pts, ex, kx0, kx1, ky0, ktop, kblack, wmidi):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _seg_point(P, parents, tip, p, out):
     """Point p (0 DIP, 1 distal middle, 2 PIP, 3 tip) of the finger ending at joint `tip`; returns
     the joint(s) it hangs from (a, b) with weights (a gets 1 − w, b gets w)."""
@@ -653,7 +666,7 @@ def _seg_resid(P, parents, tips, exk, kx0, kx1, ky0, ktop, kblack, wmidi, sw_seg
     return tot
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def hand_ik(t, qb, targets, wts, theta_src, theta_scale, parents, offsets, dof_start, dof_count,
             dof_axis, dof_joint, anc, tips, col, lam, lo, hi, iters, bmargin, seg_ex, kx0, kx1,
             ky0, ktop, kblack, wmidi, w_seg):
@@ -701,6 +714,20 @@ def hand_ik(t, qb, targets, wts, theta_src, theta_scale, parents, offsets, dof_s
     segj = np.full((ns, 2), -1, dtype=np.int64)
     segw = np.zeros(ns)
     Js = np.zeros((ns, m))
+    # per solved coordinate, the fingers whose tip (and segment points) it moves (bits)
+    cmask = np.zeros(m, dtype=np.int64)
+    for k in range(T):
+        c = col[theta_src[k]]
+        if c >= 0:
+            for f in range(nt):
+                if anc[dof_joint[k], tips[f]]:
+                    cmask[c] |= 1 << f
+    # the joints before the first one with a solved coordinate (shoulder to forearm) keep
+    # the sample's pose: a trial step recomputes the kinematics from there on
+    j_first = J_
+    for k in range(T):
+        if col[theta_src[k]] >= 0:
+            j_first = min(j_first, dof_joint[k])
     for i in range(n):
         exk = seg_ex[i]
         use_seg = False
@@ -718,7 +745,7 @@ def hand_ik(t, qb, targets, wts, theta_src, theta_scale, parents, offsets, dof_s
         # objective and residual at q
         for k in range(T):
             theta[k] = q[theta_src[k]] * theta_scale[k]
-        _fk(theta, parents, offsets, dof_start, dof_count, dof_axis, Rw, P, A, Loc)
+        _fk(theta, parents, offsets, dof_start, dof_count, dof_axis, Rw, P, A, Loc, False)
         for f in range(nt):
             for a in range(3):
                 sw[f, a] = np.sqrt(wts[i, f, a])
@@ -774,22 +801,34 @@ def hand_ik(t, qb, targets, wts, theta_src, theta_scale, parents, offsets, dof_s
                             r0 = P[jj, 0] - P[jk, 0]
                             r1 = P[jj, 1] - P[jk, 1]
                             Js[r_, c] += sws[r_ // NSEG] * ww * theta_scale[k] * (a[0] * r1 - a[1] * r0)
+            # gradient and Gauss-Newton matrix; the rows of one finger (its tip and
+            # segment points) are zero outside its own and the wrist's columns, so only
+            # the rows of the fingers both columns move are summed (the same sums)
             for r in range(m):
+                mr = cmask[r]
                 acc = 0.0
-                for a in range(3 * nt):
-                    acc += Jac[a, r] * e[a]
+                for f in range(nt):
+                    if (mr >> f) & 1:
+                        for a in range(3 * f, 3 * f + 3):
+                            acc += Jac[a, r] * e[a]
                 if nact > 0:
                     for a in range(ns):
-                        acc += Js[a, r] * es[a]
+                        if segj[a, 0] >= 0 and (mr >> (a // NSEG)) & 1:
+                            acc += Js[a, r] * es[a]
                 bv, b1, b2 = _barrier(q[idx[r]], lo[idx[r]], hi[idx[r]], bmargin[r])
                 g[r] = acc - lam[r] * (q[idx[r]] - qb[i, idx[r]]) - 0.5 * IK_BOUND_W * b1
                 for c in range(r, m):
+                    both = mr & cmask[c]
                     acc = 0.0
-                    for a in range(3 * nt):
-                        acc += Jac[a, r] * Jac[a, c]
-                    if nact > 0:
-                        for a in range(ns):
-                            acc += Js[a, r] * Js[a, c]
+                    if both != 0:
+                        for f in range(nt):
+                            if (both >> f) & 1:
+                                for a in range(3 * f, 3 * f + 3):
+                                    acc += Jac[a, r] * Jac[a, c]
+                        if nact > 0:
+                            for a in range(ns):
+                                if segj[a, 0] >= 0 and (both >> (a // NSEG)) & 1:
+                                    acc += Js[a, r] * Js[a, c]
                     H[r, c] = acc
                     H[c, r] = acc
                 H[r, r] += lam[r] + 0.5 * IK_BOUND_W * b2
@@ -816,7 +855,8 @@ def hand_ik(t, qb, targets, wts, theta_src, theta_scale, parents, offsets, dof_s
                     qn[k] = min(max(q[k] + dq[j], lo[k]), hi[k])
                 for k in range(T):
                     theta[k] = qn[theta_src[k]] * theta_scale[k]
-                _fk(theta, parents, offsets, dof_start, dof_count, dof_axis, Rw, P, A, Loc)
+                _fk(theta, parents, offsets, dof_start, dof_count, dof_axis, Rw, P, A, Loc, False,
+                    j_first)
                 fn = 0.0
                 for f in range(nt):
                     for a in range(3):
@@ -837,7 +877,8 @@ def hand_ik(t, qb, targets, wts, theta_src, theta_scale, parents, offsets, dof_s
                 # restore the kinematics of q
                 for k in range(T):
                     theta[k] = q[theta_src[k]] * theta_scale[k]
-                _fk(theta, parents, offsets, dof_start, dof_count, dof_axis, Rw, P, A, Loc)
+                _fk(theta, parents, offsets, dof_start, dof_count, dof_axis, Rw, P, A, Loc, False,
+                    j_first)
                 break
             big = 0.0
             for k in range(Q):
@@ -902,7 +943,7 @@ def _approach_cost(H, phi, kind, t_from, t_to, bed, top_prev, v, ax, ay, exa, ex
     return cost
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def search_approach(H0, phi0, n_start, n_iter, seed, kind, t_from, t_to, bed, top_prev, v, ax,
                     ay, exa, exb, h_end, ts, b, qb, Jp, lo, hi, relaxed, pscale, kx0, kx1, ky0, ktop,
                     kblack, w_post, w_acc, w_lim, H_lo, H_hi):
@@ -1030,14 +1071,15 @@ class HandTrajectory:
         return q
 
     def targets(self, t: np.ndarray, qb: np.ndarray | None = None):
-        """Planned fingertip targets {finger: (n, 3)} and the base pose's wrist frames."""
+        """Planned fingertip targets {finger: (n, 3)}, the base pose's joint positions, and
+        None (once the wrist frames: no caller needs them)."""
         t = np.asarray(t, float)
         qb = self.base(t) if qb is None else qb
-        P, Rw, _ = self.kin.fk(np.clip(qb, self.arm.lo, self.arm.hi))
+        P = self.kin.points(np.clip(qb, self.arm.lo, self.arm.hi))
         out = {}
         for f in range(5):
             out[f] = self._finger_targets(f, t, np.ascontiguousarray(P[:, self.arm.tips[f]]))
-        return out, P, Rw
+        return out, P, None
 
     def _finger_targets(self, f: int, t: np.ndarray, b: np.ndarray) -> np.ndarray:
         tg = plan_targets(t, b, *self.plans[f].arrays(), *key_arrays())
@@ -1231,10 +1273,15 @@ class HandTrajectory:
         `before` its strike (the tip goes in first) until EX_AFTER_S after the tip is back
         above it (consecutive keystrokes alternate between the two slots)."""
         out = np.full((len(t), 2), -1, dtype=np.int64)
+        ordered = len(t) < 2 or bool(np.all(t[1:] >= t[:-1]))
         for i, e in enumerate(self.engagements.get(f, [])):
             t_out = max(e.t_out, e.strike.release_s)
-            sel = (t >= e.strike.time_s - before) & (t <= t_out + EX_AFTER_S)
-            out[sel, i % 2] = e.strike.midi
+            lo, hi = e.strike.time_s - before, t_out + EX_AFTER_S
+            if ordered:   # the same samples, found by bisection
+                out[np.searchsorted(t, lo, "left"):np.searchsorted(t, hi, "right"), i % 2] = \
+                    e.strike.midi
+            else:
+                out[(t >= lo) & (t <= hi), i % 2] = e.strike.midi
         return out
 
     def engaged(self, f: int, t: np.ndarray) -> np.ndarray:
@@ -1373,14 +1420,14 @@ class _Planner:
         chain, qidx = self.traj.chains[f]
         P, Rw, _ = self.kin.fk(qb)
         b = np.ascontiguousarray(P[:, self.arm.tips[f]])
-        Jp = np.empty((len(t), len(qidx), 3))
-        Jac = np.empty((3, len(qidx)))
         lam = np.diag(self.traj.ik_lam(f))
-        for i in range(len(t)):
-            _chain_tip(np.ascontiguousarray(qb[i, qidx]), Rw[i, self.wrist], P[i, self.wrist],
-                       *chain, Jac)
-            Jp[i] = np.linalg.solve(Jac.T @ Jac + lam, Jac.T)
-        return b, np.ascontiguousarray(qb[:, qidx]), Jp
+        qf = np.ascontiguousarray(qb[:, qidx])
+        Jac = _chain_jacobians(qf, np.ascontiguousarray(Rw[:, self.wrist]),
+                               np.ascontiguousarray(P[:, self.wrist]), *chain)
+        JT = np.ascontiguousarray(np.swapaxes(Jac, 1, 2))
+        # stacked: the same products and solves per sample as one at a time
+        Jp = np.linalg.solve(JT @ Jac + lam, JT)
+        return b, qf, Jp
 
     def _search(self, f, kind, t_from, t_to, bed, top_prev, v, anchor, ex, H0):
         st = self.st
@@ -1553,13 +1600,18 @@ def _whittaker3(y: np.ndarray, w: np.ndarray, lam: float) -> np.ndarray:
 def _key_window(traj: HandTrajectory, f: int, t: np.ndarray) -> np.ndarray:
     """1 from SMOOTH_PRE_S before each strike of finger f (its final descent) until
     SMOOTH_POST_S after the tip is back above the key, falling C2-smoothly to 0 over
-    SMOOTH_RAMP_S."""
+    SMOOTH_RAMP_S. t ascending."""
     out = np.zeros(len(t))
     for e in traj.engagements.get(f, []):
         a = e.strike.time_s - SMOOTH_PRE_S
         z = max(e.strike.release_s, e.strike.time_s + e.tau, e.t_out) + SMOOTH_POST_S
-        d = np.maximum(np.maximum(a - t, t - z), 0.0)
-        out = np.maximum(out, 1.0 - _minjerk(d / SMOOTH_RAMP_S))
+        # (t sorted) beyond the ramps the window is 0 and changes nothing: skip those
+        # samples (a little margin keeps every sample of the ramps)
+        i0 = np.searchsorted(t, a - SMOOTH_RAMP_S - 1e-6, "left")
+        i1 = np.searchsorted(t, z + SMOOTH_RAMP_S + 1e-6, "right")
+        ts = t[i0:i1]
+        d = np.maximum(np.maximum(a - ts, ts - z), 0.0)
+        out[i0:i1] = np.maximum(out[i0:i1], 1.0 - _minjerk(d / SMOOTH_RAMP_S))
     return out
 
 
@@ -1602,7 +1654,7 @@ def smooth_hand(traj: HandTrajectory, t_end: float, rate: float = SMOOTH_RATE_HZ
     for f in range(5):
         seg = np.ascontiguousarray(traj.open_keys(f, t))
         ex.append((np.ascontiguousarray(traj.open_keys(f, t, EX_BEFORE_S)), seg, seg, seg))
-    Pi, _, _ = traj.kin.fk(np.clip(q, arm.lo, arm.hi))
+    Pi = traj.kin.points(np.clip(q, arm.lo, arm.hi))
     di = [[seg_depths(np.ascontiguousarray(p), e, *ka) for p, e in zip(points(Pi, f), ex[f])]
           for f in range(5)]
     del Pi
@@ -1627,7 +1679,7 @@ def smooth_hand(traj: HandTrajectory, t_end: float, rate: float = SMOOTH_RATE_HZ
             break
         qs = qb.copy()
         qs[:, ik] = np.clip(qb[:, ik] + out, arm.lo[ik], arm.hi[ik])
-        P, _, _ = traj.kin.fk(qs)
+        P = traj.kin.points(qs)
         todo = set()
         for f in range(5):
             bad = np.zeros(len(t), bool)
@@ -1656,7 +1708,7 @@ def arm_lifts(traj: HandTrajectory, frames: list[Keyframe], st: TrajectorySettin
     use = bump >= 0.3
     t = (traj.T[:-1, None] + s[None, use] * np.diff(traj.T)[:, None]).ravel()
     qb = np.clip(traj.base(t), traj.arm.lo, traj.arm.hi)
-    P, _, _ = traj.kin.fk(qb)
+    P = traj.kin.points(qb)
     busy = np.zeros((len(t), 5), bool)
     for kf in frames:
         for f, s_ in kf.strikes.items():
@@ -1690,7 +1742,7 @@ def clearance_lifts(traj: HandTrajectory, rate: float = 200.0, window_s: float =
     t_end = t_end if t_end is not None else float(traj.T[-1]) + 1.0
     t = np.arange(float(traj.T[0]) - 1.0, t_end, 1.0 / rate)
     qb = np.clip(traj.base(t), traj.arm.lo, traj.arm.hi)
-    P, _, _ = traj.kin.fk(qb)
+    P = traj.kin.points(qb)
     hw = max(int(round(window_s * rate)), 1)
     u = np.linspace(-2.0, 2.0, 2 * hw + 1)
     au = np.abs(u)
@@ -1709,8 +1761,11 @@ def clearance_lifts(traj: HandTrajectory, rate: float = 200.0, window_s: float =
         for e in traj.engagements.get(f, []):
             a = e.strike.time_s
             z = max(e.strike.release_s, a + e.tau)
-            dist = np.maximum(np.maximum(a - t, t - z), 0.0)
-            mask = np.minimum(mask, _minjerk(dist / LIFT_GUARD_S))
+            # only the samples within the guard (elsewhere the factor is 1)
+            i0 = np.searchsorted(t, a - LIFT_GUARD_S - 1e-6, "left")
+            i1 = np.searchsorted(t, z + LIFT_GUARD_S + 1e-6, "right")
+            dist = np.maximum(np.maximum(a - t[i0:i1], t[i0:i1] - z), 0.0)
+            mask[i0:i1] = np.minimum(mask[i0:i1], _minjerk(dist / LIFT_GUARD_S))
         traj.lifts[f] = make_interp_spline(t, E * mask, k=3)
 
 
@@ -1729,7 +1784,7 @@ def _shorten_holds(traj: HandTrajectory, st: TrajectorySettings) -> set[int]:
         return set()
     t = np.unique(np.concatenate(spans))
     _, res = traj.q(t, with_residual=True)
-    P, _, _ = traj.kin.fk(np.clip(traj.base(t), traj.arm.lo, traj.arm.hi))
+    P = traj.kin.points(np.clip(traj.base(t), traj.arm.lo, traj.arm.hi))
     changed = set()
     for f, engs in traj.engagements.items():
         b = P[:, traj.arm.tips[f]]
