@@ -371,3 +371,35 @@ def test_animate_command(tmp_path):
     assert main(["animate", str(pig), "--fingering", str(bad), "-o", str(out)]) == 2
     assert main(["animate", str(pig), "--fingering", str(pig), "-o", str(pig)]) == 2
     assert pig.read_bytes() == before
+
+
+def test_repair_strengthens_clearance_only_away_from_strikes(exercise):
+    """The verify-and-repair pass of `smooth_hand` raises a finger's segment clearance
+    weight only between 1 and REPAIR_MAX, and never at a strike of that hand."""
+    from pianocg_plugins.bone_solver import trajectory as tr
+    anim, _ = exercise
+    seen = False
+    for hs in anim.hands.values():
+        if hs.traj is None or hs.traj.boost is None:
+            continue
+        t, b = hs.traj.boost
+        assert b.shape == (len(t), 5)
+        assert b.min() >= 1.0 - 1e-9 and b.max() <= tr.REPAIR_MAX + 1e-6
+        seen |= bool(b.max() > 1.0 + 1e-6)
+        strikes = [e.strike.time_s for es in hs.traj.engagements.values() for e in es]
+        near = np.min(np.abs(t[:, None] - np.array(strikes)[None]), axis=1) <= tr.REPAIR_STRIKE_S
+        assert np.allclose(b[near], 1.0)
+    assert seen          # the exercise has windows the IK alone left inside a key
+
+
+def test_repair_leaves_fewer_points_inside_keys(exercise, monkeypatch):
+    """With the repair rounds off, the same exercise has at least as many samples with a
+    finger point inside a key it does not play."""
+    from pianocg_plugins.bone_solver import trajectory as tr
+    from pianocg_plugins.bone_solver.evaluate import penetration
+    anim, rep = exercise
+    monkeypatch.setattr(tr, "REPAIR_ROUNDS", 0)
+    score, fing = scale_arpeggio_exercise()
+    plain = penetration(animate(score, fing))
+    assert rep["penetration"]["samples"] <= plain["samples"]
+    assert rep["penetration"]["max_mm"] <= plain["max_mm"] + 1e-9

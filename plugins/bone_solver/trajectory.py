@@ -43,7 +43,12 @@ the hand (wrist and fingers) through whole-hand inverse kinematics, over a C2 ar
    smoothed in time (a weighted third-difference smoother: stiff where a fingertip is on,
    about to strike, or coming out of its key; free flight smoothed), stored as a C2 spline;
    where the smoothed motion puts a finger point into a key the IK kept it out of, the
-   smoother is held to the IK there and run again (SMOOTH_ROUNDS).
+   smoother is held to the IK there and run again (SMOOTH_ROUNDS). Then *verify and
+   repair* (REPAIR_ROUNDS, `_Repair`): where a finger point is still inside a key (the
+   measure's test, also between grid samples) and the IK put it there, that finger's
+   segment clearance weight is raised (×REPAIR_STEP a round, at most REPAIR_MAX; C2 ramps;
+   never at a strike) with a margin (black keys grown, tops raised), the IK solved again
+   over the window and smoothed again.
    The per-sample IK now and then changes branch or meets a limit: without this, a kink
    (a large jerk) in the joints and a jump in the markers.
 
@@ -93,6 +98,17 @@ SMOOTH_CONTACT_W = 1.0e5 # ... and the weight of a fingertip on (or about to str
 SMOOTH_ROUNDS = 4         # ... re-run where the smoothed motion enters a key the IK avoided,
 SMOOTH_HOLD_W = 1.0e4     # ... held to the IK there with this weight
 SMOOTH_HOLD_N = 6         # ... over this many samples either side
+REPAIR_ROUNDS = 3        # verify and repair (after the smoothing): rounds ...
+REPAIR_TOL_MM = 0.9      # ... where a finger point is deeper than this in a key (at a grid
+                         #     sample, where the IK put it too, or between two samples)
+REPAIR_STEP = 5.0        # ... its finger's segment clearance weight is multiplied by this ...
+REPAIR_MAX = 25.0        # ... up to this, ...
+REPAIR_PAD_S = 0.03      # ... over the window widened by this either side (C2 ramps as wide)
+REPAIR_LEAD_S = 0.05     # ... the IK solved again from this far before (its warm start)
+REPAIR_STRIKE_S = 0.012  # ... except this close to the finger's strikes (ramped over as long)
+REPAIR_GROW_MM = 3.0     # ... the IK's black key boxes grown by this there ...
+REPAIR_LIFT_MM = 3.5     # ... and all key tops raised by this (a margin for the smoothing)
+REPAIR_CONTACT_W = 1.0e3 # ... and the smoother's weight of a held finger there (not at strikes)
 SMOOTH_PRE_S = 0.012     # the strike's window opens this long before it ...
 SMOOTH_POST_S = 0.020    # ... closes this long after the tip is out of its key ...
 SMOOTH_RAMP_S = 0.040    # ... with C2 ramps this long
@@ -989,6 +1005,7 @@ class HandTrajectory:
     ik_iters: int = 8
     seg_w: float = SEG_W       # segment clearance weight in the hand IK (0: tips only)
     smooth: tuple | None = None    # (C2 spline of the smoothed IK deviation, IK columns)
+    boost: tuple | None = None     # (grid, (n, 5)): segment clearance factors of the repair
 
     def base(self, t: np.ndarray) -> np.ndarray:
         t = np.asarray(t, float)
@@ -1069,9 +1086,12 @@ class HandTrajectory:
             q = np.clip(q, self.arm.lo, self.arm.hi)
         return q
 
-    def q_ik(self, t: np.ndarray, clamp: bool = True, with_residual: bool = False):
+    def q_ik(self, t: np.ndarray, clamp: bool = True, with_residual: bool = False,
+             repair: bool = False):
         """Joint angles (n, Q) at times t: the base, with the wrist and the fingers solved
-        by the whole-hand IK onto the planned fingertip targets, sample by sample."""
+        by the whole-hand IK onto the planned fingertip targets, sample by sample (with
+        `repair`, the segment clearance of the repair of `smooth_hand`: black key boxes
+        grown by REPAIR_GROW_MM, key tops raised by REPAIR_LIFT_MM)."""
         t = np.asarray(t, float)
         qb = self.base(t)
         tg, _, _ = self.targets(t, qb)
@@ -1087,9 +1107,14 @@ class HandTrajectory:
             [self.seg_w * (1.0 - (1.0 - SEG_W_CONTACT / max(self.seg_w, 1e-9))
                            * self.contact(f, t)) for f in range(5)], axis=1))
         ws[:, 0] = np.minimum(ws[:, 0], SEG_W_CONTACT)   # the thumb plays lying on its side
+        if self.boost is not None:     # where the repair of `smooth_hand` strengthened it
+            tb, fb = self.boost
+            ws = np.ascontiguousarray(ws * np.stack(
+                [np.interp(t, tb, fb[:, f], left=1.0, right=1.0) for f in range(5)], axis=1))
         q, r = hand_ik(t, qc, tgt, w, *self.kin.objective_args()[:10], col, lam, self.arm.lo,
                        self.arm.hi, self.ik_iters, self._bound_margins(col, len(lam)), ex,
-                       *key_arrays(), white_midis(), ws)
+                       *(grown_keys(REPAIR_GROW_MM, REPAIR_LIFT_MM) if repair else key_arrays()),
+                       white_midis(), ws)
         fixed = col < 0            # shoulder..forearm: the base's values, unclamped
         q[:, fixed] = qb[:, fixed]
         if clamp:
@@ -1180,6 +1205,14 @@ def white_midis() -> np.ndarray:
         _WHITE.append(np.array([k.midi for k in standard_keyboard() if not k.black],
                                dtype=np.int64))
     return _WHITE[0]
+
+
+def grown_keys(g: float, lift: float = 0.0) -> tuple:
+    """`key_arrays` with the black keys' boxes grown by g mm (sideways and to the front)
+    and every key top raised by `lift` mm."""
+    kx0, kx1, ky0, top, black = key_arrays()
+    return (np.where(black, kx0 - g, kx0), np.where(black, kx1 + g, kx1),
+            np.where(black, ky0 - g, ky0), top + lift, black)
 
 
 def key_arrays() -> tuple:
@@ -1475,6 +1508,7 @@ def smooth_hand(traj: HandTrajectory, t_end: float, rate: float = SMOOTH_RATE_HZ
 
     t0 = min(float(traj.T[0]) - 1.0, 0.0)
     t = np.arange(t0, t_end, 1.0 / rate)
+    traj.boost = None
     q = traj.q_ik(t)
     qb = traj.base(t)
     col, _ = traj._hand_ik_setup()
@@ -1506,35 +1540,182 @@ def smooth_hand(traj: HandTrajectory, t_end: float, rate: float = SMOOTH_RATE_HZ
     Pi, _, _ = traj.kin.fk(np.clip(q, arm.lo, arm.hi))
     di = [[seg_depths(np.ascontiguousarray(p), e, *ka) for p, e in zip(points(Pi, f), ex[f])]
           for f in range(5)]
-    del Pi
     extra = np.zeros((len(t), 5))
     todo = set(range(-1, 5))
-    for rnd in range(SMOOTH_ROUNDS):
+    # verify and repair: where a finger point of the smoothed motion is inside a key (the
+    # test of `evaluate.penetration`, keys at rest) and the IK put it there too, or between
+    # two grid samples, that finger's segment clearance is strengthened (`_Repair`) and the
+    # IK solved again over that window, then smoothed again
+    rep = _Repair(traj, t, ka)
+    dm = [rep.depths(points(Pi, f), f) for f in range(5)]
+    P = Pi                 # the smoothed motion's joint positions, updated where it moves
+    out_prev = None
+    for rnd in range(SMOOTH_ROUNDS + REPAIR_ROUNDS):
         for f in sorted(todo):         # the wrist (-1) goes with whichever finger is on a key
             cols = np.flatnonzero(owner == f)
             if len(cols):
                 cf = c[:, f] if f >= 0 else c.max(axis=1)
                 w = 1.0 + (SMOOTH_CONTACT_W - 1.0) * cf
+                # where the repair re-solved the IK (away from strikes), a held finger is
+                # smoothed too: the repaired IK's margin allows it
+                w = np.minimum(w, rep.wcap[:, f] if f >= 0 else rep.wcap.min(axis=1))
                 w = np.maximum(w, extra[:, f] if f >= 0 else extra.max(axis=1))
                 out[:, cols] = _whittaker3(dev[:, cols], w, lam)
-        if rnd == SMOOTH_ROUNDS - 1:
+        if rnd == SMOOTH_ROUNDS + REPAIR_ROUNDS - 1:
             break
-        qs = qb.copy()
-        qs[:, ik] = np.clip(qb[:, ik] + out, arm.lo[ik], arm.hi[ik])
-        P, _, _ = traj.kin.fk(qs)
+        # only the samples the smoothing changed since the last round are checked again
+        moved = np.ones(len(t), bool) if out_prev is None else \
+            np.any(np.abs(out - out_prev) > 1e-7, axis=1)
+        out_prev = out.copy()
+        r = np.flatnonzero(moved)
+        qs = qb[r]
+        qs[:, ik] = np.clip(qs[:, ik] + out[r], arm.lo[ik], arm.hi[ik])
+        Pr, _, _ = traj.kin.fk(qs)
+        P[r] = Pr
         todo = set()
+        fix = np.zeros((len(t), 5), bool)
         for f in range(5):
             bad = np.zeros(len(t), bool)
-            for p, e, d_ik in zip(points(P, f), ex[f], di[f]):
-                ds = seg_depths(np.ascontiguousarray(p), e, *ka)
-                bad |= (ds > 0.5) & (ds > d_ik + 0.5)
+            if rnd < SMOOTH_ROUNDS:
+                for p, e, d_ik in zip(points(Pr, f), ex[f], di[f]):
+                    ds = seg_depths(np.ascontiguousarray(p), np.ascontiguousarray(e[r]), *ka)
+                    bad[r] |= (ds > 0.5) & (ds > d_ik[r] + 0.5)
+            inside = rep.depths(points(Pr, f), f, r) > REPAIR_TOL_MM
+            # inside where the IK put it, or between two grid samples (which the IK does
+            # not see): a stronger clearance (black keys grown) in the IK there
+            fix[r, f] = inside & (dm[f][r] > REPAIR_TOL_MM - 0.5)
+            bad[r] |= inside & ~fix[r, f]
             if bad.any():
-                todo |= {f, -1}
                 hit = np.convolve(bad.astype(float), np.ones(2 * SMOOTH_HOLD_N + 1), "same") > 0
-                extra[hit, f] = np.maximum(extra[hit, f], SMOOTH_HOLD_W)
+                held = np.maximum(extra[hit, f], SMOOTH_HOLD_W)
+                if np.any(held > extra[hit, f]):
+                    todo |= {f, -1}
+                extra[hit, f] = held
+        fix |= rep.between(out, ik, P, points, moved)
+        if fix.any():
+            rows = rep.boost_and_solve(fix)
+            if len(rows):
+                qn = traj.q_ik(t[rep.solve_rows], repair=True)[rep.keep]
+                q[rows] = qn
+                dev[rows] = qn[:, ik] - qb[rows][:, ik]
+                Pn, _, _ = traj.kin.fk(np.clip(qn, arm.lo, arm.hi))
+                for f in range(5):
+                    for d_ik, p, e in zip(di[f], points(Pn, f), ex[f]):
+                        d_ik[rows] = seg_depths(np.ascontiguousarray(p), e[rows], *ka)
+                    dm[f][rows] = rep.depths(points(Pn, f), f, rows)
+                todo = set(range(-1, 5))
         if not todo:
             break
     traj.smooth = (make_interp_spline(t, out, k=3), col)
+
+
+class _Repair:
+    """The verify-and-repair state of `smooth_hand` on its grid t: per finger, where the
+    IK's segment clearance is strengthened (log of the factor, `level`, raised by
+    REPAIR_STEP wherever a point is still inside a key, up to REPAIR_MAX) and the factor
+    the IK uses (`boost`: the level's running maximum over ±REPAIR_PAD_S, smoothed by a
+    C2 kernel as wide, so it is at least the level everywhere and the IK's weights change
+    smoothly in time)."""
+
+    def __init__(self, traj: HandTrajectory, t: np.ndarray, ka: tuple):
+        self.traj, self.t, self.ka = traj, t, ka
+        n = len(t)
+        rate = 1.0 / (t[1] - t[0]) if n > 1 else SMOOTH_RATE_HZ
+        # the measure's own key: the one the finger is engaged in (strike to out of it)
+        self.own = [np.ascontiguousarray(np.stack(
+            [traj.engaged(f, t), np.full(n, -1)], axis=1).astype(np.int64)) for f in range(5)]
+        self.level = np.zeros((n, 5))
+        self.boost = np.ones((n, 5))
+        self.pad = max(int(round(REPAIR_PAD_S * rate)), 1)
+        self.lead = max(int(round(REPAIR_LEAD_S * rate)), 1)
+        u = np.linspace(-2.0, 2.0, 2 * self.pad + 1)
+        au = np.abs(u)
+        k = np.where(au < 1, 4 - 6 * au ** 2 + 3 * au ** 3, np.clip(2 - au, 0, None) ** 3)
+        self.kern = k / k.sum()
+        self.solve_rows = np.zeros(0, dtype=np.int64)
+        self.keep = np.zeros(0, bool)
+        self.wcap = np.full((n, 5), SMOOTH_CONTACT_W)
+        # no boost at the hand's strikes (a tip must meet its target there, and the fingers
+        # share the wrist)
+        ts = np.unique([e.strike.time_s for es in traj.engagements.values() for e in es])
+        g = np.ones(n)
+        if len(ts):
+            i = np.clip(np.searchsorted(ts, t), 1, len(ts)) if len(ts) > 1 else np.ones(n, int)
+            near = np.minimum(np.abs(t - ts[i - 1]), np.abs(t - ts[np.minimum(i, len(ts) - 1)]))
+            g = _minjerk(np.maximum(near - REPAIR_STRIKE_S, 0.0) / REPAIR_STRIKE_S)
+        self.guard = np.repeat(g[:, None], 5, axis=1)
+        self.h = t[1] - t[0] if n > 1 else 1.0 / SMOOTH_RATE_HZ
+        self.tm = t[:-1] + 0.5 * self.h
+        self.qbm = traj.base(self.tm)
+        self.own_m = [np.ascontiguousarray(np.stack(
+            [traj.engaged(f, self.tm), np.full(n - 1, -1)], axis=1).astype(np.int64))
+            for f in range(5)]
+
+    def between(self, out, ik, P, points, moved) -> np.ndarray:
+        """(n, 5) the grid samples either side of a midpoint where the smoothed motion puts
+        a finger point more than REPAIR_TOL_MM into a key (only midpoints next to a sample
+        that `moved` and where a point is low enough to be in a key at either side)."""
+        from scipy.interpolate import make_interp_spline
+
+        n = len(self.t)
+        flags = np.zeros((n, 5), bool)
+        zmin = np.min(np.stack([np.min(np.stack([p[:, 2] for p in points(P, f)]), axis=0)
+                                for f in range(5)]), axis=0)
+        low = zmin < BLACK_HEIGHT + 4.0
+        cand = np.flatnonzero((low[:-1] | low[1:]) & (moved[:-1] | moved[1:]))
+        if not len(cand):
+            return flags
+        arm = self.traj.arm
+        qm = self.qbm[cand].copy()
+        sp = make_interp_spline(self.t, out, k=3)
+        qm[:, ik] = np.clip(qm[:, ik] + sp(self.tm[cand]), arm.lo[ik], arm.hi[ik])
+        Pm, _, _ = self.traj.kin.fk(qm)
+        for f in range(5):
+            own = np.ascontiguousarray(self.own_m[f][cand])
+            d = None
+            for p in points(Pm, f):
+                dd = seg_depths(np.ascontiguousarray(p), own, *self.ka)
+                d = dd if d is None else np.maximum(d, dd)
+            b = cand[d > REPAIR_TOL_MM]
+            flags[b, f] = True
+            flags[b + 1, f] = True
+        return flags
+
+    def depths(self, pts, f: int, rows=None) -> np.ndarray:
+        """Deepest of the points `pts` (each (n, 3)) of finger f below the key top under it
+        (keys at rest, black boxes grown by SEG_GROW_MM), its engaged key excluded."""
+        own = self.own[f] if rows is None else np.ascontiguousarray(self.own[f][rows])
+        out = None
+        for p in pts:
+            d = seg_depths(np.ascontiguousarray(p), own, *self.ka)
+            out = d if out is None else np.maximum(out, d)
+        return out
+
+    def boost_and_solve(self, fix: np.ndarray) -> np.ndarray:
+        """Raise the level where `fix` (n, 5); set the trajectory's boost; returns the grid
+        rows whose boost changed (to solve again), and sets `solve_rows` (those with the
+        warm-start lead-in before each) and `keep` (which of them are the changed rows)."""
+        from scipy.ndimage import maximum_filter1d
+
+        n = len(self.t)
+        changed = np.zeros(n, bool)
+        for f in range(5):
+            if not fix[:, f].any():
+                continue
+            hit = maximum_filter1d(fix[:, f].astype(float), 2 * self.pad + 1) > 0
+            self.level[hit, f] = np.minimum(self.level[hit, f] + np.log(REPAIR_STEP),
+                                            np.log(REPAIR_MAX))
+            M = maximum_filter1d(self.level[:, f], 2 * self.pad + 1, mode="nearest")
+            new = np.exp(np.convolve(M, self.kern, mode="same") * self.guard[:, f])
+            changed |= np.abs(new - self.boost[:, f]) > 1e-6
+            self.boost[:, f] = new
+        self.traj.boost = (self.t, self.boost.copy())
+        on = np.clip(np.log(self.boost) / np.log(REPAIR_STEP), 0.0, 1.0) * self.guard
+        self.wcap = np.exp(np.log(SMOOTH_CONTACT_W) * (1 - on) + np.log(REPAIR_CONTACT_W) * on)
+        sel = np.convolve(changed[::-1].astype(float), np.ones(self.lead + 1))[:n][::-1] > 0
+        self.solve_rows = np.flatnonzero(sel)
+        self.keep = changed[self.solve_rows]
+        return np.flatnonzero(changed)
 
 
 def arm_lifts(traj: HandTrajectory, frames: list[Keyframe], st: TrajectorySettings,
