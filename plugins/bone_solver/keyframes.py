@@ -247,6 +247,8 @@ class IKSettings:
     w_grav: float = 30.0
     tol_mm: float = 2.0         # beyond this a keystroke is unreachable
     restarts: int = 6           # random restarts of the hand for a keystroke still out of reach
+    refine_mm: float = 1.0      # a keystroke still further off than this: refine_restarts more
+    refine_restarts: int = 12   # ... starts around the best pose (twice as many if out of reach)
     hold_retry_mm: float = 0.5  # a keystroke further than this off: try letting the held keys go
     maxiter: int = 20
     gn_iters: int = 30
@@ -398,6 +400,10 @@ def solve_keyframes(arm: ArmModel, kin: Kinematics, frames: list[Keyframe],
             q, tips, errs, its2 = _move_strike_points(arm, kin, kf, st, surf, args, bounds,
                                                       q_prev, wp_n, q, tips, errs)
             its += its2
+        if errs and max(errs.values()) > st.refine_mm:
+            q, tips, errs, its2 = _refine(arm, kin, kf, st, surf, args, bounds, q_prev, wp_n,
+                                          q, tips, errs)
+            its += its2
         while len(errs) > 1 and max(errs.values()) > st.tol_mm:
             # the chord cannot be played as fingered: drop its worst keystroke, keep the rest
             f = max(errs, key=errs.get)
@@ -473,8 +479,37 @@ def _move_strike_points(arm, kin, kf, st, surf, args, bounds, q_prev, wp, q, tip
     return best[1], best[2], best[3], its
 
 
-def _solve_one(arm, kin, kf, st, surf, args, bounds, q_prev, wp):
-    """One keyframe: Gauss-Newton warm start, L-BFGS-B polish, stiffer contact if needed."""
+REFINE_SD = (0.25, 0.5)   # spread (rad) of the refine starts around the best pose
+
+
+def _refine(arm, kin, kf, st, surf, args, bounds, q_prev, wp, q, tips, errs):
+    """A keystroke still more than `refine_mm` off (a wide chord at the hand's full
+    stretch, or one about to be dropped as unreachable): `refine_restarts` more starts,
+    the wrist, fingers and forearm rotation perturbed around the best pose so far (the
+    shoulder and elbow kept), the nearest kept. Returns (q, tips, errs, iterations)."""
+    rng = np.random.default_rng((int(kf.time_s * 1000) * 7919 + 17) % (2 ** 31))
+    out_of_reach = max(errs.values()) > st.tol_mm
+    if out_of_reach:    # (as `_move_strike_points`: the flexions' margin halved)
+        bounds = list(zip(*working_range(arm, 0.5 * st.finger_margin_deg)))
+    # (out of reach: the whole arm may move, the starts spread wider)
+    free = np.arange(arm.n_q) if out_of_reach else np.setdiff1d(np.arange(arm.n_q), arm.arm_q[:-3])
+    n = st.refine_restarts * (2 if out_of_reach else 1)
+    lo, hi = (np.array(b) for b in zip(*bounds))
+    starts = []
+    for i in range(n):
+        x0 = q.copy()
+        sd = REFINE_SD[i % len(REFINE_SD)] if out_of_reach else REFINE_SD[0]
+        x0[free] = np.clip(q[free] + rng.normal(0.0, sd, len(free)), lo[free], hi[free])
+        starts.append(x0)
+    q2, tips2, errs2, its = _solve_one(arm, kin, kf, st, surf, args, bounds, q_prev, wp, starts)
+    if max(errs2.values()) < max(errs.values()):
+        return q2, tips2, errs2, its
+    return q, tips, errs, its
+
+
+def _solve_one(arm, kin, kf, st, surf, args, bounds, q_prev, wp, starts=None):
+    """One keyframe: Gauss-Newton warm start, L-BFGS-B polish, stiffer contact if needed.
+    With `starts`: only from each of these poses (soft, then stiff contact), the best."""
     if True:
         targets = np.zeros((5, 3))
         w_tip = np.zeros(5)
@@ -490,6 +525,10 @@ def _solve_one(arm, kin, kf, st, surf, args, bounds, q_prev, wp):
                 w_clear[f] = st.w_clear
         x0 = q_prev.copy()
 
+        def err_of(x):
+            t_ = kin.tips_of(x)[0]
+            return t_, {f: float(np.linalg.norm(t_[f] - contact(kf.strikes[f]))) for f in kf.strikes}
+
         def solve(x0, w_tip_, w_clear=w_clear, wp=wp):
             extra = (targets, w_tip_, w_clear, st.clear_margin_mm, *surf.args(), q_prev, wp,
                      arm.relaxed, arm.posture_scale, st.w_post, st.w_grav, st.w_seg,
@@ -501,6 +540,17 @@ def _solve_one(arm, kin, kf, st, surf, args, bounds, q_prev, wp):
                 return ik_objective(q, *args, *extra)
             return minimize_lbfgsb(fun, xg, lo, hi, maxiter=st.maxiter, ftol=1e-9, gtol=1e-6)
 
+        if starts is not None:
+            best = None
+            its = 0
+            for x0 in starts:
+                res = solve(x0, w_tip)
+                res = solve(res.x, w_tip * 100.0)
+                its += res.nit
+                tips2, errs2 = err_of(res.x)
+                if best is None or max(errs2.values()) < max(best[2].values()):
+                    best = (res.x, tips2, errs2)
+            return (*best, its)
         res = solve(x0, w_tip)
         q = res.x
         its = res.nit
