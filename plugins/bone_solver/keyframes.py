@@ -485,14 +485,15 @@ REFINE_SD = (0.25, 0.5)   # spread (rad) of the refine starts around the best po
 def _refine(arm, kin, kf, st, surf, args, bounds, q_prev, wp, q, tips, errs):
     """A keystroke still more than `refine_mm` off (a wide chord at the hand's full
     stretch, or one about to be dropped as unreachable): `refine_restarts` more starts,
-    the wrist, fingers and forearm rotation perturbed around the best pose so far (the
-    shoulder and elbow kept), the nearest kept. Returns (q, tips, errs, iterations)."""
+    the wrist, fingers and forearm rotation (out of reach: twice as many, the elbow too)
+    perturbed around the best pose so far, the nearest kept. Returns (q, tips, errs, iterations)."""
     rng = np.random.default_rng((int(kf.time_s * 1000) * 7919 + 17) % (2 ** 31))
     out_of_reach = max(errs.values()) > st.tol_mm
     if out_of_reach:    # (as `_move_strike_points`: the flexions' margin halved)
         bounds = list(zip(*working_range(arm, 0.5 * st.finger_margin_deg)))
-    # (out of reach: the whole arm may move, the starts spread wider)
-    free = np.arange(arm.n_q) if out_of_reach else np.setdiff1d(np.arange(arm.n_q), arm.arm_q[:-3])
+    # (out of reach: the elbow may move too, the starts spread wider; the shoulder stays,
+    # else the arm swings to a far pose and back)
+    free = np.setdiff1d(np.arange(arm.n_q), arm.arm_q[:3] if out_of_reach else arm.arm_q[:-3])
     n = st.refine_restarts * (2 if out_of_reach else 1)
     lo, hi = (np.array(b) for b in zip(*bounds))
     starts = []
