@@ -27,6 +27,8 @@ new dynamic moves the approach, not the contact points.
 
 from __future__ import annotations
 
+import weakref
+
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -290,16 +292,17 @@ class KeyboardSurface:
         return (self.bx0, self.bx1, self.by0, self.btop, self.wx0, self.wtop)
 
 
-_SPAN_CACHE: dict = {}
+_SPAN_CACHE: "weakref.WeakKeyDictionary[ArmModel, dict]" = weakref.WeakKeyDictionary()
 
 
 def max_span(arm: ArmModel, a: int, b: int) -> float:
     """The widest stretch (mm) between the fingertips of fingers a and b (0 thumb .. 4
     little) across the hand: over a grid of each finger's joint ranges (DIP coupled) at
     the zero wrist, the largest distance between the two tips along the knuckle line."""
-    key = (id(arm), min(a, b), max(a, b))
-    if key in _SPAN_CACHE:
-        return _SPAN_CACHE[key]
+    cache = _SPAN_CACHE.setdefault(arm, {})   # (per arm object: an id could be reused)
+    key = (min(a, b), max(a, b))
+    if key in cache:
+        return cache[key]
     import itertools
 
     from .kinematics import Kinematics
@@ -319,7 +322,7 @@ def max_span(arm: ArmModel, a: int, b: int) -> float:
         x = kin.tips_of(qs)[:, f] @ axis
         ext[f] = (float(x.min()), float(x.max()))
     span = max(ext[a][1] - ext[b][0], ext[b][1] - ext[a][0])
-    _SPAN_CACHE[key] = span
+    cache[key] = span
     return span
 
 
