@@ -136,7 +136,7 @@ REPAIR_CONTACT_W = 1.0e3 # ... and the smoother's weight of a held finger there 
 SMOOTH_PRE_S = 0.012     # the strike's window opens this long before it ...
 SMOOTH_POST_S = 0.020    # ... closes this long after the tip is out of its key ...
 SMOOTH_RAMP_S = 0.040    # ... with C2 ramps this long
-IK_BOUND_MARGIN = np.radians(10.0)   # the hand IK's joints meet a soft bound this far inside their ranges ...
+IK_BOUND_MARGIN = np.radians(6.0)   # the hand IK's joints meet a soft bound this far inside their ranges ...
 IK_BOUND_W = 500.0      # ... of this stiffness (mm²/rad²): joints reach a limit smoothly, not with a kink
 IK_CMC = 1.5            # thumb CMC regularisation, times ik_lambda
 CLEAR_WINDOW_S = 0.05    # the clearance lift looks this far ahead and behind
@@ -1589,6 +1589,11 @@ def build_hand_trajectory(arm: ArmModel, kin: Kinematics, frames: list[Keyframe]
             tip = frames[k].tips[f]
             tau, depth = dip_profile(s)
             # the keyframe has the key CONTACT_DEPTH_MM down: the strike is that much higher
+            if np.all(np.isfinite(s.target)):
+                # the plan strikes the key's strike point itself, not where the keyframe
+                # pose put the tip (up to tol_mm off on a chord at full stretch): the hand
+                # IK closes the rest
+                tip = s.target - np.array([0.0, 0.0, CONTACT_DEPTH_MM])
             engs.append(Engagement(s, kb[s.midi].top_z, float(tip[0]), float(tip[1]),
                                    float(tip[2]) + CONTACT_DEPTH_MM, tau, depth))
         traj.engagements[f] = engs
