@@ -514,98 +514,86 @@ def _refine(arm, kin, kf, st, surf, args, bounds, q_prev, wp, q, tips, errs):
 def _solve_one(arm, kin, kf, st, surf, args, bounds, q_prev, wp, starts=None):
     """One keyframe: Gauss-Newton warm start, L-BFGS-B polish, stiffer contact if needed.
     With `starts`: only from each of these poses (soft, then stiff contact), the best."""
-    if True:
-        targets = np.zeros((5, 3))
-        w_tip = np.zeros(5)
-        w_clear = np.zeros(5)
-        for f in range(5):
-            if f in kf.strikes:
-                targets[f] = contact(kf.strikes[f])
-                w_tip[f] = st.w_tip
-            elif f in kf.holds:
-                targets[f] = contact(kf.holds[f])
-                w_tip[f] = st.w_hold
-            else:
-                w_clear[f] = st.w_clear
-        x0 = q_prev.copy()
+    targets = np.zeros((5, 3))
+    w_tip = np.zeros(5)
+    w_clear = np.zeros(5)
+    for f in range(5):
+        if f in kf.strikes:
+            targets[f] = contact(kf.strikes[f])
+            w_tip[f] = st.w_tip
+        elif f in kf.holds:
+            targets[f] = contact(kf.holds[f])
+            w_tip[f] = st.w_hold
+        else:
+            w_clear[f] = st.w_clear
+    lo, hi = (np.array(b) for b in zip(*bounds))
 
-        def err_of(x):
-            t_ = kin.tips_of(x)[0]
-            return t_, {f: float(np.linalg.norm(t_[f] - contact(kf.strikes[f]))) for f in kf.strikes}
+    def err_of(x):
+        t_ = kin.tips_of(x)[0]
+        return t_, {f: float(np.linalg.norm(t_[f] - contact(kf.strikes[f]))) for f in kf.strikes}
 
-        def solve(x0, w_tip_, w_clear=w_clear, wp=wp):
-            extra = (targets, w_tip_, w_clear, st.clear_margin_mm, *surf.args(), q_prev, wp,
-                     arm.relaxed, arm.posture_scale, st.w_post, st.w_grav, st.w_seg,
-                     st.seg_margin_mm)
-            lo, hi = (np.array(b) for b in zip(*bounds))
-            xg, _ = ik_gauss_newton(x0, lo, hi, st.gn_iters, *args, *extra)
+    def solve(x0, w_tip_, w_clear=w_clear, wp=wp):
+        extra = (targets, w_tip_, w_clear, st.clear_margin_mm, *surf.args(), q_prev, wp,
+                 arm.relaxed, arm.posture_scale, st.w_post, st.w_grav, st.w_seg,
+                 st.seg_margin_mm)
+        xg, _ = ik_gauss_newton(x0, lo, hi, st.gn_iters, *args, *extra)
 
-            def fun(q):
-                return ik_objective(q, *args, *extra)
-            return minimize_lbfgsb(fun, xg, lo, hi, maxiter=st.maxiter, ftol=1e-9, gtol=1e-6)
+        def fun(q):
+            return ik_objective(q, *args, *extra)
+        return minimize_lbfgsb(fun, xg, lo, hi, maxiter=st.maxiter, ftol=1e-9, gtol=1e-6)
 
-        if starts is not None:
-            best = None
-            its = 0
-            for x0 in starts:
-                res = solve(x0, w_tip)
-                res = solve(res.x, w_tip * 100.0)
-                its += res.nit
-                tips2, errs2 = err_of(res.x)
-                if best is None or max(errs2.values()) < max(best[2].values()):
-                    best = (res.x, tips2, errs2)
-            return (*best, its)
-        res = solve(x0, w_tip)
+    def from_start(x0, w_clear=w_clear, wp=wp):
+        """Soft then stiff contact from x0: (q, tips, errs, iterations of the stiff solve)."""
+        res = solve(x0, w_tip, w_clear, wp)
+        res = solve(res.x, w_tip * 100.0, w_clear, wp)
+        return (res.x, *err_of(res.x), res.nit)
+
+    if starts is not None:
+        best = None
+        its = 0
+        for x0 in starts:
+            q2, tips2, errs2, n2 = from_start(x0)
+            its += n2
+            if best is None or max(errs2.values()) < max(best[2].values()):
+                best = (q2, tips2, errs2)
+        return (*best, its)
+    res = solve(q_prev.copy(), w_tip)
+    q = res.x
+    its = res.nit
+    tips, errs = err_of(q)
+    if errs and max(errs.values()) > 0.25 * st.tol_mm:
+        # tighten the contact (a stiffer penalty from where we are)
+        res = solve(q, w_tip * 100.0)
         q = res.x
-        its = res.nit
-        tips = kin.tips_of(q)[0]
-        errs = {f: float(np.linalg.norm(tips[f] - contact(kf.strikes[f]))) for f in kf.strikes}
-        if errs and max(errs.values()) > 0.25 * st.tol_mm:
-            # tighten the contact (a stiffer penalty from where we are)
-            res = solve(q, w_tip * 100.0)
-            q = res.x
-            its += res.nit
-            tips = kin.tips_of(q)[0]
-            errs = {f: float(np.linalg.norm(tips[f] - contact(kf.strikes[f]))) for f in kf.strikes}
-        if errs and max(errs.values()) > st.tol_mm:
-            # stuck in a local minimum near the previous pose: restart from the relaxed pose
-            res = solve(arm.relaxed.copy(), w_tip)
-            res = solve(res.x, w_tip * 100.0)
-            tips2 = kin.tips_of(res.x)[0]
-            errs2 = {f: float(np.linalg.norm(tips2[f] - contact(kf.strikes[f]))) for f in kf.strikes}
-            its += res.nit
-            if max(errs2.values()) < max(errs.values()):
-                q, tips, errs = res.x, tips2, errs2
-        if errs and max(errs.values()) > st.tol_mm:
-            # the other fingers' clearance may be what blocks a wide chord: soften it
-            res = solve(arm.relaxed.copy(), w_tip, w_clear * 0.0, wp * 0.0)
-            res = solve(res.x, w_tip * 100.0, w_clear * 0.0, wp * 0.0)
-            tips2 = kin.tips_of(res.x)[0]
-            errs2 = {f: float(np.linalg.norm(tips2[f] - contact(kf.strikes[f]))) for f in kf.strikes}
-            its += res.nit
-            if max(errs2.values()) < max(errs.values()):
-                q, tips, errs = res.x, tips2, errs2
-        if errs and max(errs.values()) > st.tol_mm:
-            # random restarts of the hand (wrist and fingers) around the best pose so far,
-            # the arm kept: another local minimum of a wide or awkward chord
-            rng = np.random.default_rng(int(kf.time_s * 1000) % (2 ** 31))
-            lo, hi = (np.array(b) for b in zip(*bounds))
-            hand = np.setdiff1d(np.arange(arm.n_q), arm.arm_q[:-2])
-            for _ in range(st.restarts):
-                x0 = q.copy()
-                x0[hand] = np.clip(arm.relaxed[hand] + rng.normal(0.0, 0.4, len(hand)),
-                                   lo[hand], hi[hand])
-                res = solve(x0, w_tip)
-                res = solve(res.x, w_tip * 100.0)
-                tips2 = kin.tips_of(res.x)[0]
-                errs2 = {f: float(np.linalg.norm(tips2[f] - contact(kf.strikes[f])))
-                         for f in kf.strikes}
-                its += res.nit
-                if max(errs2.values()) < max(errs.values()):
-                    q, tips, errs = res.x, tips2, errs2
-                if max(errs.values()) <= st.tol_mm:
-                    break
-        return q, tips, errs, its
+        its += res.nit
+        tips, errs = err_of(q)
+
+    def keep_better(cand):
+        nonlocal q, tips, errs, its
+        q2, tips2, errs2, n2 = cand
+        its += n2
+        if max(errs2.values()) < max(errs.values()):
+            q, tips, errs = q2, tips2, errs2
+
+    if errs and max(errs.values()) > st.tol_mm:
+        # stuck in a local minimum near the previous pose: restart from the relaxed pose
+        keep_better(from_start(arm.relaxed.copy()))
+    if errs and max(errs.values()) > st.tol_mm:
+        # the other fingers' clearance may be what blocks a wide chord: soften it
+        keep_better(from_start(arm.relaxed.copy(), w_clear * 0.0, wp * 0.0))
+    if errs and max(errs.values()) > st.tol_mm:
+        # random restarts of the hand (wrist and fingers) around the best pose so far,
+        # the arm kept: another local minimum of a wide or awkward chord
+        rng = np.random.default_rng(int(kf.time_s * 1000) % (2 ** 31))
+        hand = np.setdiff1d(np.arange(arm.n_q), arm.arm_q[:-2])
+        for _ in range(st.restarts):
+            x0 = q.copy()
+            x0[hand] = np.clip(arm.relaxed[hand] + rng.normal(0.0, 0.4, len(hand)),
+                               lo[hand], hi[hand])
+            keep_better(from_start(x0))
+            if max(errs.values()) <= st.tol_mm:
+                break
+    return q, tips, errs, its
 
 
 def finger_name(arm: ArmModel, f: int) -> str:
