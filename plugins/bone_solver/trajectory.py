@@ -120,7 +120,6 @@ SMOOTH_RELAX_W = 1.0      # ... free flight drawn toward the relaxed posture wit
 SMOOTH_FINGER_LAMBDA = (3.0, 1.0, 1.0, 1.0, 3.0)  # ... times this for each finger (thumb and little: their joints carried most of the jerk)
 SMOOTH_ROUNDS = 4         # ... re-run where the smoothed motion enters a key the IK avoided,
 SMOOTH_HOLD_W = 1.0e4     # ... held to the IK there with this weight
-SMOOTH_HOLD_RAMP = 0      # (a C2 fade of the hold weight over this many samples: no gain, off)
 SMOOTH_HOLD_N = 6         # ... over this many samples either side
 REPAIR_ROUNDS = 3        # verify and repair (after the smoothing): rounds ...
 REPAIR_TOL_MM = 0.9      # ... where a finger point is deeper than this in a key (at a grid
@@ -1091,15 +1090,14 @@ class HandTrajectory:
         return q
 
     def targets(self, t: np.ndarray, qb: np.ndarray | None = None):
-        """Planned fingertip targets {finger: (n, 3)}, the base pose's joint positions, and
-        None (once the wrist frames: no caller needs them)."""
+        """Planned fingertip targets {finger: (n, 3)} and the base pose's joint positions."""
         t = np.asarray(t, float)
         qb = self.base(t) if qb is None else qb
         P = self.kin.points(np.clip(qb, self.arm.lo, self.arm.hi))
         out = {}
         for f in range(5):
             out[f] = self._finger_targets(f, t, np.ascontiguousarray(P[:, self.arm.tips[f]]))
-        return out, P, None
+        return out, P
 
     def _finger_targets(self, f: int, t: np.ndarray, b: np.ndarray) -> np.ndarray:
         tg = plan_targets(t, b, *self.plans[f].arrays(), *key_arrays())
@@ -1160,7 +1158,7 @@ class HandTrajectory:
         grown by REPAIR_GROW_MM, key tops raised by REPAIR_LIFT_MM)."""
         t = np.asarray(t, float)
         qb = self.base(t)
-        tg, _, _ = self.targets(t, qb)
+        tg, _ = self.targets(t, qb)
         col, lam = self._hand_ik_setup()
         tgt = np.ascontiguousarray(np.stack([tg[f] for f in range(5)], axis=1))
         qc0 = np.clip(qb, self.arm.lo, self.arm.hi)
@@ -1332,7 +1330,7 @@ class HandTrajectory:
         if not sel_any.any():
             return out
         idx = np.flatnonzero(sel_any)
-        tg, _, _ = self.targets(t[idx])
+        tg, _ = self.targets(t[idx])
         for f, es in self.engagements.items():
             for e in es:
                 sel = (t[idx] >= e.strike.time_s) & (t[idx] <= e.t_out)
@@ -1586,16 +1584,15 @@ def build_hand_trajectory(arm: ArmModel, kin: Kinematics, frames: list[Keyframe]
         seq = by_f.get(f, [])
         engs = []
         for s, k in seq:
-            tip = frames[k].tips[f]
             tau, depth = dip_profile(s)
-            # the keyframe has the key CONTACT_DEPTH_MM down: the strike is that much higher
-            if np.all(np.isfinite(s.target)):
-                # the plan strikes the key's strike point itself, not where the keyframe
-                # pose put the tip (up to tol_mm off on a chord at full stretch): the hand
-                # IK closes the rest
-                tip = s.target - np.array([0.0, 0.0, CONTACT_DEPTH_MM])
-            engs.append(Engagement(s, kb[s.midi].top_z, float(tip[0]), float(tip[1]),
-                                   float(tip[2]) + CONTACT_DEPTH_MM, tau, depth))
+            # the plan strikes the key's strike point itself, not where the keyframe pose
+            # put the tip (up to tol_mm off on a chord at full stretch): the hand IK closes
+            # the rest; without a target, the keyframe's tip (with the key CONTACT_DEPTH_MM
+            # down there: the strike is that much higher)
+            x, y, z = (s.target if np.all(np.isfinite(s.target)) else
+                       frames[k].tips[f] + np.array([0.0, 0.0, CONTACT_DEPTH_MM]))
+            engs.append(Engagement(s, kb[s.midi].top_z, float(x), float(y), float(z), tau,
+                                   depth))
         traj.engagements[f] = engs
         traj.plans[f] = planner.plan(f, engs)
         done += len(seq)
@@ -1732,14 +1729,14 @@ def smooth_hand(traj: HandTrajectory, t_end: float, rate: float = SMOOTH_RATE_HZ
                 # smoothed too: the repaired IK's margin allows it
                 w = np.minimum(w, rep.wcap[:, f] if f >= 0 else rep.wcap.min(axis=1))
                 w = np.maximum(w, extra[:, f] if f >= 0 else extra.max(axis=1))
+                y = dev[:, cols]
                 if f >= 0 and SMOOTH_RELAX_W > 0:
                     # free flight drawn toward the relaxed posture (the load's posture term)
                     p = SMOOTH_RELAX_W * (1.0 - cf) * _soft_mask(extra[:, f] == 0, relax_n)
                     z = arm.relaxed[ik[cols]][None, :] - qb[:, ik[cols]]
-                    y = (w[:, None] * dev[:, cols] + p[:, None] * z) / (w + p)[:, None]
-                    out[:, cols] = _whittaker3(y, w + p, lam * SMOOTH_FINGER_LAMBDA[f])
-                else:
-                    out[:, cols] = _whittaker3(dev[:, cols], w, lam * (SMOOTH_FINGER_LAMBDA[f] if f >= 0 else 1.0))
+                    y = (w[:, None] * y + p[:, None] * z) / (w + p)[:, None]
+                    w = w + p
+                out[:, cols] = _whittaker3(y, w, lam * (SMOOTH_FINGER_LAMBDA[f] if f >= 0 else 1.0))
         if rnd == SMOOTH_ROUNDS + REPAIR_ROUNDS - 1:
             break
         # only the samples the smoothing changed since the last round are checked again
@@ -1766,13 +1763,7 @@ def smooth_hand(traj: HandTrajectory, t_end: float, rate: float = SMOOTH_RATE_HZ
             bad[r] |= inside & ~fix[r, f]
             if bad.any():
                 hit = np.convolve(bad.astype(float), np.ones(2 * SMOOTH_HOLD_N + 1), "same") > 0
-                if SMOOTH_HOLD_RAMP > 0:    # the hold fades in and out (no step in the weight)
-                    k = np.hanning(2 * SMOOTH_HOLD_RAMP + 3)[1:-1]
-                    soft = np.minimum(np.convolve(hit.astype(float), k / k.max(), "same"), 1.0)
-                    hit = soft > 1e-3
-                    held = np.maximum(extra[hit, f], SMOOTH_HOLD_W * soft[hit])
-                else:
-                    held = np.maximum(extra[hit, f], SMOOTH_HOLD_W)
+                held = np.maximum(extra[hit, f], SMOOTH_HOLD_W)
                 if np.any(held > extra[hit, f]):
                     todo |= {f, -1}
                 extra[hit, f] = held
@@ -1856,11 +1847,7 @@ class _Repair:
         qm[:, ik] = np.clip(qm[:, ik] + sp(self.tm[cand]), arm.lo[ik], arm.hi[ik])
         Pm = self.traj.kin.points(qm)
         for f in range(5):
-            own = np.ascontiguousarray(self.own_m[f][cand])
-            d = None
-            for p in points(Pm, f):
-                dd = seg_depths(np.ascontiguousarray(p), own, *self.ka)
-                d = dd if d is None else np.maximum(d, dd)
+            d = self._deepest(points(Pm, f), np.ascontiguousarray(self.own_m[f][cand]))
             b = cand[d > REPAIR_TOL_MM]
             flags[b, f] = True
             flags[b + 1, f] = True
@@ -1870,11 +1857,11 @@ class _Repair:
         """Deepest of the points `pts` (each (n, 3)) of finger f below the key top under it
         (keys at rest, black boxes grown by SEG_GROW_MM), its engaged key excluded."""
         own = self.own[f] if rows is None else np.ascontiguousarray(self.own[f][rows])
-        out = None
-        for p in pts:
-            d = seg_depths(np.ascontiguousarray(p), own, *self.ka)
-            out = d if out is None else np.maximum(out, d)
-        return out
+        return self._deepest(pts, own)
+
+    def _deepest(self, pts, own: np.ndarray) -> np.ndarray:
+        """The deepest of the points `pts` below the key top under each, keys `own` open."""
+        return np.max([seg_depths(np.ascontiguousarray(p), own, *self.ka) for p in pts], axis=0)
 
     def boost_and_solve(self, fix: np.ndarray) -> np.ndarray:
         """Raise the level where `fix` (n, 5); set the trajectory's boost; returns the grid
