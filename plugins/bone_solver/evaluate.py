@@ -27,7 +27,7 @@ from workbench.model.keyboard import KEY_DIP_MM
 from .keyframes import KeyboardSurface
 from .load import load_terms
 from .pipeline import Animation
-from .trajectory import linear_trajectory
+from .trajectory import SEGMENT_POINTS, finger_points, linear_trajectory
 
 
 @njit(cache=True)
@@ -64,20 +64,6 @@ def _engaged(anim: Animation, hand: int, f: int, t: np.ndarray) -> np.ndarray:
     if traj is None:
         return np.full(len(t), -1)
     return traj.engaged(f, t)
-
-
-SEGMENT_POINTS = ("tip", "distal", "dip", "pip")
-
-
-def finger_points(arm, P: np.ndarray) -> dict[str, np.ndarray]:
-    """Points along every finger that must stay out of other keys, from joint positions P
-    (n, J, 3): the tip, the middle of the distal segment, the DIP and the PIP joint (for
-    the thumb: its IP and MCP). Each (n, 5, 3)."""
-    tip = arm.tips
-    dip = arm.parents[tip]
-    pip = arm.parents[dip]
-    return {"tip": P[:, tip], "distal": 0.5 * (P[:, tip] + P[:, dip]), "dip": P[:, dip],
-            "pip": P[:, pip]}
 
 
 def penetration(anim: Animation, qfun=None, oversample: int = 4, tol_mm: float = 1.0) -> dict:

@@ -595,6 +595,21 @@ NSEG = 4                 # DIP, distal middle, PIP, and the tip itself
 SEG_BEFORE_S = 0.002     # a finger's segments may enter its key only from (just before) the strike
 
 
+SEGMENT_POINTS = ("tip", "distal", "dip", "pip")
+
+
+def finger_points(arm: ArmModel, P: np.ndarray, f: int | None = None) -> dict[str, np.ndarray]:
+    """Points along every finger that must stay out of other keys, from joint positions P
+    (n, J, 3): the tip, the middle of the distal segment, the DIP and the PIP joint (for
+    the thumb: its IP and MCP). Each (n, 5, 3), or (n, 3) for finger `f` alone. (The
+    penetration measure and the repair of `smooth_hand` test these.)"""
+    tip = arm.tips if f is None else arm.tips[f]
+    dip = arm.parents[tip]
+    pip = arm.parents[dip]
+    return {"tip": P[:, tip], "distal": 0.5 * (P[:, tip] + P[:, dip]), "dip": P[:, dip],
+            "pip": P[:, pip]}
+
+
 @njit(cache=True, inline="always")
 def seg_floor(x, y, kx0, kx1, ky0, ktop, kblack, wmidi, ex_a, ex_b):
     """Lowest height of a finger segment point at (x, y): SEG_CLEAR_MM above the top of
@@ -1694,13 +1709,11 @@ def smooth_hand(traj: HandTrajectory, t_end: float, rate: float = SMOOTH_RATE_HZ
     # smoother is held to the IK there (SMOOTH_HOLD_W, SMOOTH_HOLD_N samples around) and run
     # again for that finger (and the wrist)
     arm = traj.arm
-    tip = arm.tips
-    dip = arm.parents[tip]
-    pip = arm.parents[dip]
     ka = (*key_arrays(), white_midis())
 
-    def points(P, f):
-        return (P[:, tip[f]], P[:, dip[f]], P[:, pip[f]], 0.5 * (P[:, tip[f]] + P[:, dip[f]]))
+    def points(P, f):      # the tip first: its keys open earlier (`ex` below)
+        fp = finger_points(arm, P, f)
+        return (fp["tip"], fp["dip"], fp["pip"], fp["distal"])
 
     ex = []
     for f in range(5):
