@@ -45,7 +45,7 @@ class BoneSolver(Stage):
 
     name = "bone_solver"
     title = "Bone model: animate the fingered score"
-    version = "4"
+    version = "5"
     inputs = ("score", "fingering")
     outputs = ("animation", "markers")
     Params = BoneSolverParams
