@@ -1723,6 +1723,7 @@ def smooth_hand(traj: HandTrajectory, t_end: float, rate: float = SMOOTH_RATE_HZ
     di = [[seg_depths(np.ascontiguousarray(p), e, *ka) for p, e in zip(points(Pi, f), ex[f])]
           for f in range(5)]
     extra = np.zeros((len(t), 5))
+    inside_at = np.zeros((len(t), 5), bool)   # the smoothed motion in a key at the grid sample
     todo = set(range(-1, 5))
     # verify and repair: where a finger point of the smoothed motion is inside a key (the
     # test of `evaluate.penetration`, keys at rest) and the IK put it there too, or between
@@ -1770,6 +1771,7 @@ def smooth_hand(traj: HandTrajectory, t_end: float, rate: float = SMOOTH_RATE_HZ
                     ds = seg_depths(np.ascontiguousarray(p), np.ascontiguousarray(e[r]), *ka)
                     bad[r] |= (ds > 0.5) & (ds > d_ik[r] + 0.5)
             inside = rep.depths(points(Pr, f), f, r) > REPAIR_TOL_MM
+            inside_at[r, f] = inside
             # inside where the IK put it, or between two grid samples (which the IK does
             # not see): a stronger clearance (black keys grown) in the IK there
             fix[r, f] = inside & (dm[f][r] > REPAIR_TOL_MM - 0.5)
@@ -1780,7 +1782,7 @@ def smooth_hand(traj: HandTrajectory, t_end: float, rate: float = SMOOTH_RATE_HZ
                 if np.any(held > extra[hit, f]):
                     todo |= {f, -1}
                 extra[hit, f] = held
-        fix |= rep.between(out, ik, P, points, moved)
+        fix |= rep.between(out, ik, P, points, moved, inside_at)
         if fix.any():
             rows = rep.boost_and_solve(fix)
             if len(rows):
@@ -1840,10 +1842,12 @@ class _Repair:
             [traj.engaged(f, self.tm), np.full(n - 1, -1)], axis=1).astype(np.int64))
             for f in range(5)]
 
-    def between(self, out, ik, P, points, moved) -> np.ndarray:
+    def between(self, out, ik, P, points, moved, inside_at) -> np.ndarray:
         """(n, 5) the grid samples either side of a midpoint where the smoothed motion puts
         a finger point more than REPAIR_TOL_MM into a key (only midpoints next to a sample
-        that `moved` and where a point is low enough to be in a key at either side)."""
+        that `moved` and where a point is low enough to be in a key at either side) while
+        at both samples it is out (`inside_at` False: a grid sample inside is the grid
+        test's, which holds the smoother to the IK where the IK is clear)."""
         from scipy.interpolate import make_interp_spline
 
         n = len(self.t)
@@ -1861,7 +1865,7 @@ class _Repair:
         Pm = self.traj.kin.points(qm)
         for f in range(5):
             d = self._deepest(points(Pm, f), np.ascontiguousarray(self.own_m[f][cand]))
-            b = cand[d > REPAIR_TOL_MM]
+            b = cand[(d > REPAIR_TOL_MM) & ~inside_at[cand, f] & ~inside_at[cand + 1, f]]
             flags[b, f] = True
             flags[b + 1, f] = True
         return flags
