@@ -119,3 +119,41 @@ def test_direct_lbfgsb_is_scipys(maxiter):
     assert a.fun < fg(x0)[0]
     r = lbfgsb.minimize_lbfgsb(fg, x0, arm.lo, arm.hi, maxiter=maxiter, ftol=1e-9, gtol=1e-6)
     assert np.array_equal(r.x, s.x)
+
+
+@pytest.mark.parametrize("with_wrist", [True, False])
+def test_arrow_solve_is_the_dense_solve(with_wrist):
+    """The hand IK's block (arrow) Cholesky solve gives the dense solution, with some
+    coordinates held at a bound (not free) and fingers in any column order."""
+    from pianocg_plugins.bone_solver.trajectory import _arrow_solve
+
+    rng = np.random.default_rng(7)
+    blocks = [4, 3, 3, 3, 3]
+    nw = 2 if with_wrist else 0
+    m = nw + sum(blocks)
+    owner = np.concatenate([np.full(nw, -1)] + [np.full(b, f) for f, b in enumerate(blocks)])
+    order = rng.permutation(m)          # columns of fingers and wrist interleaved
+    owner = owner[order]
+    J = rng.normal(size=(40, m))
+    for r in range(40):                 # a row moves one finger (and the wrist) only
+        f = r % 5
+        J[r, (owner != f) & (owner != -1)] = 0.0
+    H = J.T @ J + 0.1 * np.eye(m)
+    g = rng.normal(size=m)
+    free = np.ones(m, bool)
+    free[[1, 6]] = False
+    mu = 1e-3
+    perm = np.concatenate([np.flatnonzero(owner == f) for f in range(5)]
+                          + [np.flatnonzero(owner == -1)]).astype(np.int64)
+    bs, be = np.empty(m, np.int64), np.empty(m, np.int64)
+    for r, c in enumerate(perm):
+        f = owner[c]
+        blk = np.flatnonzero(owner[perm] == f)
+        bs[r], be[r] = (blk[0], blk[-1] + 1) if f >= 0 else (0, m)
+    x = np.zeros(m)
+    _arrow_solve(H, g, mu, free, np.zeros((m, m)), x, np.zeros(m), perm, bs, be)
+    Hf = (H + mu * np.diag(np.diag(H) + 1.0))[np.ix_(free, free)]
+    want = np.zeros(m)
+    want[free] = np.linalg.solve(Hf, g[free])
+    assert np.allclose(x, want, rtol=1e-10, atol=1e-12)
+    assert np.all(x[~free] == 0.0)

@@ -109,6 +109,7 @@ RELAX_ITERS = 8          # ... solved with this many Levenberg-Marquardt iterati
 IK_RETRY_MM = 1.5        # a contact tip further than this off its target: the hand IK run again from the base
 IK_RETRY_W = 2.5         # ... (a tip weighing more than this: on its key or about to strike)
 IK_RETRY_ITERS = 5       # ... with this many Levenberg-Marquardt iterations
+IK_FTOL = 1e-6           # the hand IK stops when a step gains less than this (mm², weighted)
 IK_CONTACT = 3.0 # weight of a fingertip on its key against a free one in the hand IK
 IK_WRIST = 200.0         # wrist regularisation, times ik_lambda (moves where fingers cannot reach)
 IK_STIFF = 20.0          # MCP spread regularisation, times ik_lambda
@@ -526,45 +527,59 @@ def _chain_jacobians(qf, wR, wP, c_off, c_start, c_count, c_axis, c_src, c_scale
 
 
 @njit(cache=True)
-def _masked_solve(H, g, mu, free, L, x):
+def _arrow_solve(H, g, mu, free, L, x, y, perm, bs, be):
     """x = (H + mu·diag(H + 1))⁻¹ g over the free coordinates (x = 0 elsewhere), by an
-    in-place Cholesky factorisation (H symmetric positive definite)."""
+    in-place Cholesky factorisation (H symmetric positive definite), for the hand IK's
+    arrow-shaped H: in the order `perm` (each finger's
+    coordinates together, the wrist's last) a coordinate couples only with its own finger's
+    and the wrist's, so the Cholesky factor has no fill outside those blocks; bs[r] / be[r]
+    are where r's block starts and ends in that order (a wrist coordinate: 0 and m)."""
     m = H.shape[0]
     for r in range(m):
-        for c in range(m):
-            L[r, c] = 0.0
-    for r in range(m):
-        if not free[r]:
+        pr = perm[r]
+        if not free[pr]:
+            for c in range(bs[r], r):
+                L[r, c] = 0.0
             L[r, r] = 1.0
             continue
-        for c in range(r + 1):
-            if not free[c]:
+        for c in range(bs[r], r + 1):
+            pc = perm[c]
+            if not free[pc]:
+                L[r, c] = 0.0
                 continue
-            v = H[r, c]
+            v = H[pr, pc]
             if r == c:
-                v += mu * (H[r, r] + 1.0)
-            for k in range(c):
+                v += mu * (H[pr, pr] + 1.0)
+            for k in range(bs[c], c):
                 v -= L[r, k] * L[c, k]
             if r == c:
                 L[r, r] = np.sqrt(max(v, 1e-12))
             else:
                 L[r, c] = v / L[c, c]
     for r in range(m):        # forward: L y = g
-        if not free[r]:
-            x[r] = 0.0
+        if not free[perm[r]]:
+            y[r] = 0.0
             continue
-        v = g[r]
-        for k in range(r):
-            v -= L[r, k] * x[k]
-        x[r] = v / L[r, r]
+        v = g[perm[r]]
+        for k in range(bs[r], r):
+            v -= L[r, k] * y[k]
+        y[r] = v / L[r, r]
+    w0 = m
+    while w0 > 0 and be[w0 - 1] == m and bs[w0 - 1] == 0:
+        w0 -= 1                # the wrist's rows: [w0, m)
     for r in range(m - 1, -1, -1):   # back: Lᵀ x = y
-        if not free[r]:
-            x[r] = 0.0
+        if not free[perm[r]]:
+            y[r] = 0.0
             continue
-        v = x[r]
-        for k in range(r + 1, m):
-            v -= L[k, r] * x[k]
-        x[r] = v / L[r, r]
+        v = y[r]
+        for k in range(r + 1, be[r]):
+            v -= L[k, r] * y[k]
+        if be[r] < m:
+            for k in range(max(w0, be[r]), m):
+                v -= L[k, r] * y[k]
+        y[r] = v / L[r, r]
+    for r in range(m):
+        x[perm[r]] = y[r]
 
 
 @njit(cache=True)
@@ -747,6 +762,8 @@ def hand_ik(t, qb, targets, wts, theta_src, theta_scale, parents, offsets, dof_s
     segj = np.full((ns, 2), -1, dtype=np.int64)
     segw = np.zeros(ns)
     Js = np.zeros((ns, m))
+    act_n = np.zeros(nt, dtype=np.int64)       # the active segment rows of each finger
+    act_r = np.zeros((nt, NSEG), dtype=np.int64)
     # per solved coordinate, the fingers whose tip (and segment points) it moves (bits)
     cmask = np.zeros(m, dtype=np.int64)
     for k in range(T):
@@ -755,6 +772,28 @@ def hand_ik(t, qb, targets, wts, theta_src, theta_scale, parents, offsets, dof_s
             for f in range(nt):
                 if anc[dof_joint[k], tips[f]]:
                     cmask[c] |= 1 << f
+    # the order in which H is arrow-shaped: each finger's coordinates (those moving one
+    # fingertip) together, the wrist's (moving several) last
+    perm = np.empty(m, dtype=np.int64)
+    bs = np.empty(m, dtype=np.int64)
+    be = np.empty(m, dtype=np.int64)
+    ys = np.empty(m)
+    r_ = 0
+    for f in range(nt):
+        s0 = r_
+        for c in range(m):
+            if cmask[c] == 1 << f:
+                perm[r_] = c
+                r_ += 1
+        for j in range(s0, r_):
+            bs[j] = s0
+            be[j] = r_
+    for c in range(m):
+        if cmask[c] == 0 or (cmask[c] & (cmask[c] - 1)) != 0:
+            perm[r_] = c
+            bs[r_] = 0
+            be[r_] = m
+            r_ += 1
     # the joints before the first one with a solved coordinate (shoulder to forearm) keep
     # the sample's pose: a trial step recomputes the kinematics from there on
     j_first = J_
@@ -816,10 +855,14 @@ def hand_ik(t, qb, targets, wts, theta_src, theta_scale, parents, offsets, dof_s
             nact = 0
             if use_seg:
                 Js[:, :] = 0.0
+                for f in range(nt):
+                    act_n[f] = 0
                 for r_ in range(ns):
                     if segj[r_, 0] < 0:
                         continue
                     nact += 1
+                    act_r[r_ // NSEG, act_n[r_ // NSEG]] = r_
+                    act_n[r_ // NSEG] += 1
                     for k in range(T):
                         c = col[theta_src[k]]
                         if c < 0:
@@ -845,9 +888,11 @@ def hand_ik(t, qb, targets, wts, theta_src, theta_scale, parents, offsets, dof_s
                         for a in range(3 * f, 3 * f + 3):
                             acc += Jac[a, r] * e[a]
                 if nact > 0:
-                    for a in range(ns):
-                        if segj[a, 0] >= 0 and (mr >> (a // NSEG)) & 1:
-                            acc += Js[a, r] * es[a]
+                    for f in range(nt):
+                        if (mr >> f) & 1:
+                            for p_ in range(act_n[f]):
+                                a = act_r[f, p_]
+                                acc += Js[a, r] * es[a]
                 bv, b1, b2 = _barrier(q[idx[r]], lo[idx[r]], hi[idx[r]], bmargin[r])
                 g[r] = acc - lam[r] * (q[idx[r]] - qb[i, idx[r]]) - 0.5 * IK_BOUND_W * b1
                 for c in range(r, m):
@@ -859,9 +904,11 @@ def hand_ik(t, qb, targets, wts, theta_src, theta_scale, parents, offsets, dof_s
                                 for a in range(3 * f, 3 * f + 3):
                                     acc += Jac[a, r] * Jac[a, c]
                         if nact > 0:
-                            for a in range(ns):
-                                if segj[a, 0] >= 0 and (both >> (a // NSEG)) & 1:
-                                    acc += Js[a, r] * Js[a, c]
+                            for f in range(nt):
+                                if (both >> f) & 1:
+                                    for p_ in range(act_n[f]):
+                                        a = act_r[f, p_]
+                                        acc += Js[a, r] * Js[a, c]
                     H[r, c] = acc
                     H[c, r] = acc
                 H[r, r] += lam[r] + 0.5 * IK_BOUND_W * b2
@@ -871,7 +918,7 @@ def hand_ik(t, qb, targets, wts, theta_src, theta_scale, parents, offsets, dof_s
                 for j in range(m):
                     free[j] = True
                 for _a in range(m):
-                    _masked_solve(H, g, mu, free, L, dq)
+                    _arrow_solve(H, g, mu, free, L, dq, ys, perm, bs, be)
                     changed = False
                     for j in range(m):
                         k = idx[j]
@@ -920,7 +967,7 @@ def hand_ik(t, qb, targets, wts, theta_src, theta_scale, parents, offsets, dof_s
             for f in range(nt):
                 for a in range(3):
                     e[3 * f + a] = sw[f, a] * (targets[i, f, a] - P[tips[f], a])
-            small = fcur - fn < 1e-6 + 1e-9 * fcur
+            small = fcur - fn < IK_FTOL + 1e-9 * fcur
             fcur = fn
             mu = max(mu * 0.1, 1e-6)
             if big < 1e-7 or small:
@@ -1995,9 +2042,10 @@ def _shorten_holds(traj: HandTrajectory, st: TrajectorySettings) -> set[int]:
     if not spans:
         return set()
     t = np.unique(np.concatenate(spans))
-    _, res = traj.q(t, with_residual=True)
     P = traj.kin.points(np.clip(traj.base(t), traj.arm.lo, traj.arm.hi))
-    changed = set()
+    # the drift needs no IK: a hold's samples from its first drifted one on cannot move its
+    # release again, so the IK solves only the samples some hold still needs
+    drift_bad, need = {}, np.zeros(len(t), bool)
     for f, engs in traj.engagements.items():
         b = P[:, traj.arm.tips[f]]
         # the pinned point each sample belongs to (the hold covering it)
@@ -2005,8 +2053,23 @@ def _shorten_holds(traj: HandTrajectory, st: TrajectorySettings) -> set[int]:
         for e in engs:
             sel = (t >= e.strike.time_s) & (t <= e.strike.release_s)
             pin[sel] = (e.x, e.y)
-        drift = np.hypot(b[:, 0] - pin[:, 0], b[:, 1] - pin[:, 1])
-        bad = t[(res[f] > st.hold_tol_mm) | (np.nan_to_num(drift) > st.hold_drift_mm)]
+        drift_bad[f] = np.nan_to_num(np.hypot(b[:, 0] - pin[:, 0], b[:, 1] - pin[:, 1])) \
+            > st.hold_drift_mm
+        for e in engs:
+            s = e.strike
+            i0, i1 = np.searchsorted(t, [s.time_s + e.tau, s.release_s + 1e-9])
+            if i1 > i0 and s.release_s - s.time_s > e.tau + 0.01:
+                d = np.flatnonzero(drift_bad[f][i0:i1])
+                need[i0:i0 + (d[0] + 1 if len(d) else i1 - i0)] = True
+    rows = np.flatnonzero(need)
+    res = {f: np.zeros(len(t)) for f in range(5)}
+    if len(rows):
+        _, r = traj.q(t[rows], with_residual=True)
+        for f in range(5):
+            res[f][rows] = r[f]
+    changed = set()
+    for f, engs in traj.engagements.items():
+        bad = t[(need & (res[f] > st.hold_tol_mm)) | drift_bad[f]]
         if not len(bad):
             continue
         for i, e in enumerate(engs):
