@@ -1821,7 +1821,9 @@ def smooth_hand(traj: HandTrajectory, t_end: float, rate: float = SMOOTH_RATE_HZ
             inside_at[r, f] = inside
             # inside where the IK put it, or between two grid samples (which the IK does
             # not see): a stronger clearance (black keys grown) in the IK there
-            fix[r, f] = inside & (dm[f][r] > REPAIR_TOL_MM - 0.5)
+            # (or inside where the IK is clear though the smoother is already held to it:
+            # at a black key's front face a millimetre of smoothing is a deep dip)
+            fix[r, f] = inside & ((dm[f][r] > REPAIR_TOL_MM - 0.5) | (extra[r, f] >= SMOOTH_HOLD_W))
             bad[r] |= inside & ~fix[r, f]
             if bad.any():
                 hit = np.convolve(bad.astype(float), np.ones(2 * SMOOTH_HOLD_N + 1), "same") > 0
