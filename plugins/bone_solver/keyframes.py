@@ -38,7 +38,7 @@ from workbench.model import Fingering, Score, standard_keyboard
 from workbench.model.keyboard import HIGHEST_MIDI, KEY_DIP_MM, LOWEST_MIDI
 
 from .anatomy import FINGERS, ArmModel
-from .kinematics import Kinematics, ik_gauss_newton, ik_objective
+from .kinematics import Kinematics, ik_gauss_newton, ik_objective, surface_z
 from .lbfgsb import minimize_lbfgsb
 
 CHORD_TOL_S = 0.002
@@ -255,6 +255,14 @@ class IKSettings:
     maxiter: int = 20
     gn_iters: int = 30
     finger_margin_deg: float = 8.0   # keyframes keep the finger joints this far inside their ranges
+    stretch_margin_deg: float = 4.0  # ... a chord out of reach: this far (moved strike points, refine)
+    move_ok_mm: float = 2.0          # moving strike points stops once a chord is this close
+    chord_starts: int = 8            # a chord still > refine_mm off: starts per strike layout
+    chord_ok_mm: float = 0.5         # ... the search stops once the chord is this close
+    chord_margin_deg: float = 4.0    # ... with the finger flexions this far inside their ranges
+    chord_w_seg: float = 1.0         # ... and the segments' clearance weighing this
+    chord_viol_mm: float = 2.0       # ... also a chord leaving a segment this far under its
+                                     # clearance (`_seg_violation_mm`; 1 mm: at a key top)
 
 
 def working_range(arm: ArmModel, margin_deg: float) -> tuple[np.ndarray, np.ndarray]:
@@ -361,6 +369,7 @@ def solve_keyframes(arm: ArmModel, kin: Kinematics, frames: list[Keyframe],
     bounds = list(zip(*working_range(arm, st.finger_margin_deg)))
     q_prev = arm.relaxed.copy()
     unreachable: list[Strike] = []
+    templates: dict = {}    # chord shape -> the hand of its best pose so far (`_chord_search`)
     for n, kf in enumerate(frames):
         # a hold given up at an earlier keyframe no longer binds this one
         kf.holds = {f: s for f, s in kf.holds.items() if s.release_s >= kf.time_s - 0.002}
@@ -406,6 +415,13 @@ def solve_keyframes(arm: ArmModel, kin: Kinematics, frames: list[Keyframe],
         if errs and max(errs.values()) > st.refine_mm:
             q, tips, errs, its2 = _refine(arm, kin, kf, st, surf, args, bounds, q_prev, wp_n,
                                           q, tips, errs)
+            its += its2
+        if len(errs) > 1 and (max(errs.values()) > st.refine_mm
+                              or _seg_violation_mm(arm, kin, kf, q, surf) > st.chord_viol_mm):
+            # a chord still off (or a finger of it inside a key behind: the hand IK would
+            # lift it off its key): its pose class matters more than a local polish
+            q, tips, errs, its2 = _chord_search(arm, kin, kf, st, surf, args, q_prev, wp_n,
+                                                q, tips, errs, templates)
             its += its2
         while len(errs) > 1 and max(errs.values()) > st.tol_mm:
             # the chord cannot be played as fingered: drop its worst keystroke, keep the rest
@@ -456,7 +472,7 @@ def _move_strike_points(arm, kin, kf, st, surf, args, bounds, q_prev, wp, q, tip
     orig = {f: s.target.copy() for f, s in kf.strikes.items()}
     best = (max(errs.values()), q, tips, errs, dict(orig))
     its = 0
-    relaxed_bounds = list(zip(*working_range(arm, 0.5 * st.finger_margin_deg)))
+    relaxed_bounds = list(zip(*working_range(arm, st.stretch_margin_deg)))
     for which in ("white", "all"):
         for dy in STRIKE_BACK_MM:
             for f, s in kf.strikes.items():
@@ -473,9 +489,9 @@ def _move_strike_points(arm, kin, kf, st, surf, args, bounds, q_prev, wp, q, tip
             if max(errs2.values()) < best[0]:
                 best = (max(errs2.values()), q2, tips2, errs2,
                         {f: s.target.copy() for f, s in kf.strikes.items()})
-            if best[0] <= st.tol_mm:
+            if best[0] <= st.move_ok_mm:
                 break
-        if best[0] <= st.tol_mm:
+        if best[0] <= st.move_ok_mm:
             break
     for f, s in kf.strikes.items():
         s.target = best[4][f]
@@ -493,7 +509,7 @@ def _refine(arm, kin, kf, st, surf, args, bounds, q_prev, wp, q, tips, errs):
     rng = np.random.default_rng((int(kf.time_s * 1000) * 7919 + 17) % (2 ** 31))
     out_of_reach = max(errs.values()) > st.tol_mm
     if out_of_reach:    # (as `_move_strike_points`: the flexions' margin halved)
-        bounds = list(zip(*working_range(arm, 0.5 * st.finger_margin_deg)))
+        bounds = list(zip(*working_range(arm, st.stretch_margin_deg)))
     # (out of reach: the elbow may move too, the starts spread wider; the shoulder stays,
     # else the arm swings to a far pose and back)
     free = np.setdiff1d(np.arange(arm.n_q), arm.arm_q[:3] if out_of_reach else arm.arm_q[:-3])
@@ -509,6 +525,145 @@ def _refine(arm, kin, kf, st, surf, args, bounds, q_prev, wp, q, tips, errs):
     if max(errs2.values()) < max(errs.values()):
         return q2, tips2, errs2, its
     return q, tips, errs, its
+
+
+# Strike layouts of `_chord_search`: (white keys back, black keys forward, white keys
+# toward the chord's middle) in mm from their standard strike points. A white key's point
+# stays in front of the black keys (WHITE_BACK_LIMIT_MM) and at most WHITE_SQUEEZE_MM off
+# its centre line (a 23.5 mm key: the fingertip still well inside it); a black key's point
+# may come forward to BLACK_FRONT_MM behind its front end (still near its front end: with
+# the thumb on a black key the hand then sits further back, the other fingers less
+# curled). Measured on the stretched B-flat chords (1-2-3-5) of the Maple Leaf Rag: with
+# the white points 4 mm closer together the fingers reach their keys with the DIPs clear
+# of the black keys behind them, in this order of success.
+CHORD_LAYOUTS = ((8.0, 8.0, 4.0), (0.0, 8.0, 4.0), (8.0, 0.0, 4.0), (0.0, 0.0, 4.0),
+                 (16.0, 8.0, 4.0))
+BLACK_FRONT_MM = 7.0
+WHITE_SQUEEZE_MM = 4.0
+
+
+def _chord_shape(kf) -> tuple:
+    """A chord's shape: its fingers with their pitches relative to the lowest, and which
+    keys are black (the same shape anywhere on the keyboard has the same hand pose)."""
+    kb = standard_keyboard()
+    low = min(s.midi for s in kf.strikes.values())
+    return tuple(sorted((f, s.midi - low, kb[s.midi].black) for f, s in kf.strikes.items()))
+
+
+def _layout_targets(kf, back: float, fwd: float, squeeze: float) -> dict[int, np.ndarray]:
+    """The chord's strike points in one layout of CHORD_LAYOUTS (see there)."""
+    kb = standard_keyboard()
+    xs = [kb[s.midi].centre_x for s in kf.strikes.values()]
+    mid = 0.5 * (min(xs) + max(xs))
+    squeeze = min(squeeze, WHITE_SQUEEZE_MM)
+    out = {}
+    for f, s in kf.strikes.items():
+        k = kb[s.midi]
+        t = k.strike_point()
+        if k.black:
+            t[1] = max(t[1] - fwd, k.y0 + BLACK_FRONT_MM)
+        else:
+            t[1] = min(t[1] + back, WHITE_BACK_LIMIT_MM)
+            t[0] += float(np.clip(mid - t[0], -squeeze, squeeze))
+        out[f] = t
+    return out
+
+
+# What the hand IK of the trajectory holds a finger's DIP, distal middle and PIP (and a
+# free fingertip) above: the top of the key under it (a black key's box grown by 1 mm)
+# plus this. A chord pose that leaves one lower has the IK lift that finger off its key.
+SEG_CLEAR_MM = 1.0
+
+
+def _seg_violation_mm(arm, kin, kf, q, surf) -> float:
+    """How far (mm) the pose q leaves the deepest DIP / distal middle / PIP of fingers 2-5,
+    or free fingertip, below SEG_CLEAR_MM above the key top under it (`surface_z`, the
+    black keys grown by 1 mm; a finger's own keys excepted: it presses them)."""
+    kb = standard_keyboard()
+    P = kin.fk(q[None])[0][0]
+    sargs = surf.args()
+    worst = 0.0
+    for f in range(1, 5):
+        own = [kb[s.midi] for s in (kf.strikes.get(f), kf.holds.get(f)) if s is not None]
+        tip = arm.tips[f]
+        dip = arm.parents[tip]
+        pts = [0.5 * (P[tip] + P[dip]), P[dip], P[arm.parents[dip]]]
+        if not own:
+            pts.append(P[tip])
+        for p in pts:
+            x, y, z = float(p[0]), float(p[1]), float(p[2])
+            top = surface_z(x, y, *sargs, 1.0)
+            if top < -20.0 or y < 0.0:
+                continue
+            if any(k.x0 - 1.0 <= x <= k.x1 + 1.0 and (k.black or top < k.z1 + 1.0)
+                   for k in own):
+                continue     # over its own key (a white key: not over a black one)
+            worst = max(worst, top + SEG_CLEAR_MM - z)
+    return worst
+
+
+def _chord_search(arm, kin, kf, st, surf, args, q_prev, wp, q, tips, errs, templates):
+    """A chord still more than `refine_mm` off after the warm solves (a stretched chord in
+    a rugged landscape: which pose class the start falls in decides). First the best pose
+    found for the same chord shape earlier in the piece (`templates`: its hand, with its
+    strike layout), then for each strike layout of CHORD_LAYOUTS (white points moved back,
+    black points forward, within their keys' allowed parts) the best pose so far and
+    `chord_starts` starts with the hand (forearm rotation, wrist, fingers) drawn uniformly
+    in its working range, shoulder and elbow those of the best pose; the flexion margin
+    at `chord_margin_deg`. A pose scores its largest keystroke error or, if larger, how far
+    it leaves a finger segment inside a key (`_seg_violation_mm`: the trajectory's hand IK
+    would lift that finger off its key). Stops once a pose scores within `chord_ok_mm`.
+    The best pose is kept with its strike points (and becomes the shape's template when
+    within `refine_mm`). Returns (q, tips, errs, iterations)."""
+    shape = _chord_shape(kf)
+    bounds = list(zip(*working_range(arm, st.chord_margin_deg)))
+    lo, hi = (np.array(b) for b in zip(*bounds))
+    hand = np.setdiff1d(np.arange(arm.n_q), arm.arm_q[:4])
+    rng = np.random.default_rng((int(kf.time_s * 1000) * 104729 + 3) % (2 ** 31))
+    sst = replace(st, w_seg=st.chord_w_seg, seg_margin_mm=SEG_CLEAR_MM)
+
+    def score(q_, errs_):
+        e = max(errs_.values())
+        return (e > st.tol_mm, max(e, _seg_violation_mm(arm, kin, kf, q_, surf)))
+
+    best = (score(q, errs), q, tips, errs, {f: s.target.copy() for f, s in kf.strikes.items()},
+            None)
+    its = 0
+    tpl = templates.get(shape)
+    tries = []
+    if tpl is not None:
+        x0 = q.copy()
+        x0[hand] = tpl[0][hand]
+        tries.append((tpl[2], [x0]))
+    for layout in CHORD_LAYOUTS:
+        tries.append((layout, None))
+    for layout, starts in tries:
+        for f, t in _layout_targets(kf, *layout).items():
+            kf.strikes[f].target = t
+        if starts is None:
+            starts = [best[1].copy()]
+            for _ in range(st.chord_starts):
+                x0 = best[1].copy()
+                x0[hand] = lo[hand] + rng.random(len(hand)) * (hi[hand] - lo[hand])
+                starts.append(x0)
+        for x0 in starts:
+            q2, tips2, errs2, its2 = _solve_one(arm, kin, kf, sst, surf, args, bounds, q_prev,
+                                                wp, [x0])
+            its += its2
+            sc = score(q2, errs2)
+            if sc < best[0]:
+                best = (sc, q2, tips2, errs2,
+                        {f: s.target.copy() for f, s in kf.strikes.items()}, layout)
+            if best[0][1] <= st.chord_ok_mm:
+                break
+        if best[0][1] <= st.chord_ok_mm:
+            break
+    for f, s in kf.strikes.items():
+        s.target = best[4][f]
+    if best[5] is not None and best[0][1] <= st.refine_mm and (
+            shape not in templates or best[0] < templates[shape][1]):
+        templates[shape] = (best[1].copy(), best[0], best[5])
+    return best[1], best[2], best[3], its
 
 
 def _solve_one(arm, kin, kf, st, surf, args, bounds, q_prev, wp, starts=None):
