@@ -451,3 +451,40 @@ def test_repair_leaves_fewer_points_inside_keys(exercise, monkeypatch):
     plain = penetration(animate(score, fing))
     assert rep["penetration"]["samples"] <= plain["samples"]
     assert rep["penetration"]["max_mm"] <= plain["max_mm"] + 1e-9
+
+
+def test_stretched_chord_is_reached_with_fingers_clear_of_the_keys():
+    """The Maple Leaf Rag's stretched right-hand chord B-flat3-D4-F4-B-flat4 (1-2-3-5),
+    and C-D-F-B-flat, after keyframes that leave the hand in other poses: each is reached
+    (its keyframe tips on their keys, no finger segment inside a key behind), its strike
+    points still on their own keys within the allowed parts, the joints within range.
+    (The warm start alone left these chords 1.2-2 mm off, and one out of reach.)"""
+    from pianocg_plugins.bone_solver import keyframes as K
+
+    kb = standard_keyboard()
+    arm = build_arm("R", "medium")
+    kin = Kinematics(arm)
+    surf = K.KeyboardSurface()
+    bb, cd = ((1, 82 - 12), (2, 74), (3, 77), (5, 82)), ((1, 72), (2, 74), (3, 77), (5, 82))
+    for before in ([((1, 72), (2, 74), (4, 77))], [cd], [((1, 70), (5, 82))]):
+        strikes = []
+        for j, chord in enumerate(before + [bb, cd, bb]):
+            for f, m in chord:
+                t = 0.5 + 0.4 * j
+                strikes.append(K.Strike(note=len(strikes), event=j, hand=0, finger=f, midi=m,
+                                        time_s=t, off_s=t + 0.2, velocity=70, speed_m_s=0.5,
+                                        target=kb[m].strike_point(), release_s=t + 0.2))
+        frames, _ = K.group_keyframes(strikes, 0)
+        assert not K.solve_keyframes(arm, kin, frames, K.IKSettings())
+        for kf in frames[len(before):]:
+            assert len(kf.strikes) == 4 and max(kf.error_mm.values()) <= 0.8
+            assert K._seg_violation_mm(arm, kin, kf, kf.q, surf) <= 0.5
+            assert np.all(kf.q >= arm.lo - 1e-9) and np.all(kf.q <= arm.hi + 1e-9)
+            for s in kf.strikes.values():
+                k = kb[s.midi]
+                assert kb.key_at(s.target[0], s.target[1]).midi == s.midi
+                if k.black:
+                    assert k.y0 + K.BLACK_FRONT_MM - 1e-9 <= s.target[1] <= 0.5 * (k.y0 + k.y1)
+                else:
+                    assert s.target[1] <= K.WHITE_BACK_LIMIT_MM
+                    assert abs(s.target[0] - k.centre_x) <= K.WHITE_SQUEEZE_MM + 1e-9

@@ -263,6 +263,7 @@ class IKSettings:
     chord_w_seg: float = 1.0         # ... and the segments' clearance weighing this
     chord_viol_mm: float = 2.0       # ... also a chord leaving a segment this far under its
                                      # clearance (`_seg_violation_mm`; 1 mm: at a key top)
+    chord_viol_err_mm: float = 0.5   # ... and a keystroke this far off (at the hand's stretch)
 
 
 def working_range(arm: ArmModel, margin_deg: float) -> tuple[np.ndarray, np.ndarray]:
@@ -417,7 +418,8 @@ def solve_keyframes(arm: ArmModel, kin: Kinematics, frames: list[Keyframe],
                                           q, tips, errs)
             its += its2
         if len(errs) > 1 and (max(errs.values()) > st.refine_mm
-                              or _seg_violation_mm(arm, kin, kf, q, surf) > st.chord_viol_mm):
+                              or (max(errs.values()) > st.chord_viol_err_mm
+                                  and _seg_violation_mm(arm, kin, kf, q, surf) > st.chord_viol_mm)):
             # a chord still off (or a finger of it inside a key behind: the hand IK would
             # lift it off its key): its pose class matters more than a local polish
             q, tips, errs, its2 = _chord_search(arm, kin, kf, st, surf, args, q_prev, wp_n,
