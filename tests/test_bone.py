@@ -459,13 +459,15 @@ def test_stretched_chord_is_reached_with_fingers_clear_of_the_keys():
     (its keyframe tips on their keys, no finger segment inside a key behind), its strike
     points still on their own keys within the allowed parts, the joints within range.
     (The warm start alone left these chords 1.2-2 mm off, and one out of reach.)"""
+    from threadpoolctl import threadpool_limits
+
     from pianocg_plugins.bone_solver import keyframes as K
 
     kb = standard_keyboard()
     arm = build_arm("R", "medium")
     kin = Kinematics(arm)
     surf = K.KeyboardSurface()
-    bb, cd = ((1, 82 - 12), (2, 74), (3, 77), (5, 82)), ((1, 72), (2, 74), (3, 77), (5, 82))
+    bb, cd = ((1, 70), (2, 74), (3, 77), (5, 82)), ((1, 72), (2, 74), (3, 77), (5, 82))
     for before in ([((1, 72), (2, 74), (4, 77))], [cd], [((1, 70), (5, 82))]):
         strikes = []
         for j, chord in enumerate(before + [bb, cd, bb]):
@@ -475,7 +477,8 @@ def test_stretched_chord_is_reached_with_fingers_clear_of_the_keys():
                                         time_s=t, off_s=t + 0.2, velocity=70, speed_m_s=0.5,
                                         target=kb[m].strike_point(), release_s=t + 0.2))
         frames, _ = K.group_keyframes(strikes, 0)
-        assert not K.solve_keyframes(arm, kin, frames, K.IKSettings())
+        with threadpool_limits(1):   # (as the pipeline: L-BFGS-B is slow with a BLAS pool)
+            assert not K.solve_keyframes(arm, kin, frames, K.IKSettings())
         for kf in frames[len(before):]:
             assert len(kf.strikes) == 4 and max(kf.error_mm.values()) <= 0.8
             assert K._seg_violation_mm(arm, kin, kf, kf.q, surf) <= 0.5
