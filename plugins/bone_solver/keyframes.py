@@ -17,7 +17,11 @@ previous one. When a keystroke lands more than `hold_retry_mm` off, the keys sti
 are let go first (the new keystroke comes first; holds the new pose can keep stay), then
 random restarts of the hand are tried, then the chord's strike points are moved back
 along their keys (`_move_strike_points`: a white key still in front of the black keys, a
-black key within its front half) with the flexion margin halved; a chord that still cannot
+black key within its front half) with the flexion margin halved. A chord still more than
+`refine_mm` off, or at the hand's stretch with a finger segment inside a key behind
+(`_chord_search`), is tried from other pose classes (uniform hand starts, the best pose of
+the same chord shape earlier in the piece) with its strike points in CHORD_LAYOUTS (the
+white points a little closer together within their keys). A chord that still cannot
 be played is reported
 with its span against the hand's widest stretch between those fingers (`max_span`).
 
