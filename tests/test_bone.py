@@ -118,6 +118,38 @@ def test_segment_floor_follows_the_key_boxes():
     assert seg_floor(cs.centre_x, -5.0, *ka, wm, -1, -1) < -100.0
 
 
+def test_ik_segment_floor_ramps_up_to_the_black_keys():
+    """The hand IK's segment floor over a white key rises continuously toward a black key's
+    top in front of it and beside it (no step at the black key's face, which a free tip
+    low over the keys could only jump over); far from the black keys, over a black key and
+    over a key the finger plays it is the key boxes' floor."""
+    from pianocg_plugins.bone_solver.trajectory import (SEG_CLEAR_MM, SEG_GROW_MM, SEG_SLOPE,
+                                                        key_arrays, seg_floor, seg_floor_ik,
+                                                        white_midis)
+    kb = standard_keyboard()
+    ka, wm = key_arrays(), white_midis()
+    cs, c = kb[61], kb[60]
+    front = cs.y0 - SEG_GROW_MM
+    ys = np.linspace(front - 8.0, front - 1e-6, 200)
+    fl = np.array([seg_floor_ik(cs.centre_x, y, *ka, wm, -1, -1) for y in ys])
+    assert np.all(np.diff(fl) >= -1e-9)                       # rising toward the face ...
+    assert fl[-1] == pytest.approx(cs.z1 + SEG_CLEAR_MM, abs=1e-3)   # ... to its top there
+    assert seg_floor(cs.centre_x, ys[-1], *ka, wm, -1, -1) == pytest.approx(c.z1 + SEG_CLEAR_MM)
+    assert np.max(np.abs(np.diff(fl))) <= SEG_SLOPE * (ys[1] - ys[0]) + 1e-9   # no step
+    # beside the black key (over C's back part, left of C#)
+    x = cs.x0 - SEG_GROW_MM - 1.0
+    assert c.z1 + SEG_CLEAR_MM < seg_floor_ik(x, 100.0, *ka, wm, -1, -1) < cs.z1 + SEG_CLEAR_MM
+    # unchanged: far in front, over the black key
+    assert seg_floor_ik(c.centre_x, 20.0, *ka, wm, -1, -1) == pytest.approx(c.z1 + SEG_CLEAR_MM)
+    assert seg_floor_ik(cs.centre_x, 100.0, *ka, wm, -1, -1) == pytest.approx(cs.z1 + SEG_CLEAR_MM)
+    # over the finger's own key: open (below its key bed) except near the white key beside it
+    assert seg_floor_ik(x, 100.0, *ka, wm, 60, -1) < c.z1 - 20.0
+    assert seg_floor_ik(c.centre_x, 30.0, *ka, wm, 60, -1) < c.z1 - 20.0
+    near = seg_floor_ik(c.x0 + 0.25, 30.0, *ka, wm, 60, -1)
+    assert c.z1 - 2.0 < near < c.z1 + SEG_CLEAR_MM
+    assert seg_floor_ik(c.x0 + 0.25, 30.0, *ka, wm, 60, 59) < c.z1 - 20.0   # both played
+
+
 def test_speed_map_is_monotone():
     v = [speed_from_velocity(x) for x in (1, 30, 64, 100, 127)]
     assert all(a < b for a, b in zip(v, v[1:]))

@@ -593,6 +593,8 @@ SEG_CLEAR_MM = 1.0       # the segment floor: this far above the key top under t
 SEG_GROW_MM = 1.0        # ... a black key's box grown by this (a DIP meets it ahead of its edge)
 NSEG = 4                 # DIP, distal middle, PIP, and the tip itself
 SEG_BEFORE_S = 0.002     # a finger's segments may enter its key only from (just before) the strike
+SEG_SLOPE = 4.0          # the IK's floor rises toward a neighbouring key's top this steeply near it
+                         # (mm per mm; 0: it steps at the key edges)
 
 
 SEGMENT_POINTS = ("tip", "distal", "dip", "pip")
@@ -632,6 +634,46 @@ def seg_floor(x, y, kx0, kx1, ky0, ktop, kblack, wmidi, ex_a, ex_b):
     if m == ex_a or m == ex_b:
         return -1e3
     return ktop[m - 21] + SEG_CLEAR_MM
+
+
+@njit(cache=True, inline="always")
+def seg_floor_ik(x, y, kx0, kx1, ky0, ktop, kblack, wmidi, ex_a, ex_b):
+    """`seg_floor` as the hand IK keeps it, rising near the edge of a key with a higher
+    top (SEG_SLOPE mm per mm from its box, black boxes grown by SEG_GROW_MM) instead of
+    stepping there: over a white key the point is kept out of, toward the top of a black
+    key beside it (a free tip low in front of a black key otherwise meets its front face
+    as a wall it can only jump over, a branch change of the IK that the smoothing then
+    cuts through); over the finger's own white key, toward the tops of the white keys
+    beside it (a DIP held deep in its key otherwise sits right at the edge of the next,
+    where a hair of smoothing puts it inside). (Over its own key not toward the black
+    keys: a strike point on a white key's narrow back part has its DIP between them.)"""
+    fl = seg_floor(x, y, kx0, kx1, ky0, ktop, kblack, wmidi, ex_a, ex_b)
+    if SEG_SLOPE <= 0.0 or y < 0.0 or y > 150.0:
+        return fl
+    w = int((x - kx0[wmidi[0] - 21]) / 23.5)
+    if w < 0 or w >= wmidi.shape[0]:
+        return fl
+    m = wmidi[w]
+    if m == ex_a or m == ex_b:
+        if fl > -100.0:          # (over a black key beside it)
+            return fl
+        for d in (-1, 1):        # its own white key: the white keys beside it
+            if 0 <= w + d < wmidi.shape[0]:
+                n = wmidi[w + d]
+                if n != ex_a and n != ex_b:
+                    dd = x - kx0[m - 21] if d < 0 else kx1[m - 21] - x
+                    fl = max(fl, ktop[n - 21] + SEG_CLEAR_MM - SEG_SLOPE * dd)
+        return fl
+    if fl < -100.0 or ktop[m - 21] + SEG_CLEAR_MM < fl:   # over an open / a black key
+        return fl
+    g = SEG_GROW_MM
+    for d in (-1, 1):            # a white key: the black keys beside it
+        b = m + d - 21
+        if 0 <= b < kblack.shape[0] and kblack[b] and m + d != ex_a and m + d != ex_b:
+            dx = max(kx0[b] - g - x, x - kx1[b] - g, 0.0)
+            dy = max(ky0[b] - g - y, 0.0)
+            fl = max(fl, ktop[b] + SEG_CLEAR_MM - SEG_SLOPE * np.sqrt(dx * dx + dy * dy))
+    return fl
 
 
 @njit(cache=True, nogil=True)
@@ -684,8 +726,8 @@ def _seg_resid(P, parents, tips, exk, kx0, kx1, ky0, ktop, kblack, wmidi, sw_seg
             r = f * NSEG + p
             ja, jb, w = _seg_point(P, parents, tips[f], p, pt)
             e0 = 2 if p == 3 else 0     # the tip's open keys: from EX_BEFORE_S before a strike
-            fl = seg_floor(pt[0], pt[1], kx0, kx1, ky0, ktop, kblack, wmidi, exk[f, e0],
-                           exk[f, e0 + 1])
+            fl = seg_floor_ik(pt[0], pt[1], kx0, kx1, ky0, ktop, kblack, wmidi, exk[f, e0],
+                              exk[f, e0 + 1])
             h = fl - pt[2]
             if fl > -100.0 and h > 0.0:
                 es[r] = sw_seg[f] * h
