@@ -721,10 +721,18 @@ def _seg_resid(P, parents, tips, exk, kx0, kx1, ky0, ktop, kblack, wmidi, sw_seg
     active point (segj (5·NSEG, 2), segw); returns their summed squares."""
     pt = np.empty(3)
     tot = 0.0
+    zmax = ktop[0]              # no floor is higher than the highest key top + SEG_CLEAR_MM
+    for k in range(ktop.shape[0]):
+        zmax = max(zmax, ktop[k])
+    zmax += SEG_CLEAR_MM
     for f in range(tips.shape[0]):
         for p in range(NSEG):
             r = f * NSEG + p
             ja, jb, w = _seg_point(P, parents, tips[f], p, pt)
+            if pt[2] >= zmax:
+                es[r] = 0.0
+                segj[r, 0] = -1
+                continue
             e0 = 2 if p == 3 else 0     # the tip's open keys: from EX_BEFORE_S before a strike
             fl = seg_floor_ik(pt[0], pt[1], kx0, kx1, ky0, ktop, kblack, wmidi, exk[f, e0],
                               exk[f, e0 + 1])
