@@ -35,7 +35,10 @@ the hand (wrist and fingers) through whole-hand inverse kinematics, over a C2 ar
    tracked sample to sample; every finger's DIP, distal middle, PIP and tip kept above the
    key under it (`seg_floor`, one-sided residuals of weight SEG_W, its own key open only
    from its strike: a rising curled finger lifts or uncurls before passing over the black
-   keys). Joint ranges are bounds, so the motion never leaves them.
+   keys; `seg_floor_ik`: near the edge of a higher neighbouring key the floor rises toward
+   its top rather than stepping there, so the IK meets no wall it could only jump over and
+   a point deep in its own key keeps off the next one's edge). Joint ranges are bounds, so
+   the motion never leaves them.
    *Free fingers relax*: where a finger's plan follows the hand (RISE_S + BLEND_S after a
    release to LEAD_APPROACH_S before its next strike) it is solved again with the wrist
    the playing fingers placed held, drawn toward the relaxed posture (the load's posture
