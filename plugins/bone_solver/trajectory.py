@@ -35,7 +35,10 @@ the hand (wrist and fingers) through whole-hand inverse kinematics, over a C2 ar
    tracked sample to sample; every finger's DIP, distal middle, PIP and tip kept above the
    key under it (`seg_floor`, one-sided residuals of weight SEG_W, its own key open only
    from its strike: a rising curled finger lifts or uncurls before passing over the black
-   keys). Joint ranges are bounds, so the motion never leaves them.
+   keys; `seg_floor_ik`: near the edge of a higher neighbouring key the floor rises toward
+   its top rather than stepping there, so the IK meets no wall it could only jump over and
+   a point deep in its own key keeps off the next one's edge). Joint ranges are bounds, so
+   the motion never leaves them.
    *Free fingers relax*: where a finger's plan follows the hand (RISE_S + BLEND_S after a
    release to LEAD_APPROACH_S before its next strike) it is solved again with the wrist
    the playing fingers placed held, drawn toward the relaxed posture (the load's posture
@@ -608,6 +611,8 @@ SEG_CLEAR_MM = 1.0       # the segment floor: this far above the key top under t
 SEG_GROW_MM = 1.0        # ... a black key's box grown by this (a DIP meets it ahead of its edge)
 NSEG = 4                 # DIP, distal middle, PIP, and the tip itself
 SEG_BEFORE_S = 0.002     # a finger's segments may enter its key only from (just before) the strike
+SEG_SLOPE = 4.0          # the IK's floor rises toward a neighbouring key's top this steeply near it
+                         # (mm per mm; 0: it steps at the key edges)
 
 
 SEGMENT_POINTS = ("tip", "distal", "dip", "pip")
@@ -647,6 +652,46 @@ def seg_floor(x, y, kx0, kx1, ky0, ktop, kblack, wmidi, ex_a, ex_b):
     if m == ex_a or m == ex_b:
         return -1e3
     return ktop[m - 21] + SEG_CLEAR_MM
+
+
+@njit(cache=True, inline="always")
+def seg_floor_ik(x, y, kx0, kx1, ky0, ktop, kblack, wmidi, ex_a, ex_b):
+    """`seg_floor` as the hand IK keeps it, rising near the edge of a key with a higher
+    top (SEG_SLOPE mm per mm from its box, black boxes grown by SEG_GROW_MM) instead of
+    stepping there: over a white key the point is kept out of, toward the top of a black
+    key beside it (a free tip low in front of a black key otherwise meets its front face
+    as a wall it can only jump over, a branch change of the IK that the smoothing then
+    cuts through); over the finger's own white key, toward the tops of the white keys
+    beside it (a DIP held deep in its key otherwise sits right at the edge of the next,
+    where a hair of smoothing puts it inside). (Over its own key not toward the black
+    keys: a strike point on a white key's narrow back part has its DIP between them.)"""
+    fl = seg_floor(x, y, kx0, kx1, ky0, ktop, kblack, wmidi, ex_a, ex_b)
+    if SEG_SLOPE <= 0.0 or y < 0.0 or y > 150.0:
+        return fl
+    w = int((x - kx0[wmidi[0] - 21]) / 23.5)
+    if w < 0 or w >= wmidi.shape[0]:
+        return fl
+    m = wmidi[w]
+    if m == ex_a or m == ex_b:
+        if fl > -100.0:          # (over a black key beside it)
+            return fl
+        for d in (-1, 1):        # its own white key: the white keys beside it
+            if 0 <= w + d < wmidi.shape[0]:
+                n = wmidi[w + d]
+                if n != ex_a and n != ex_b:
+                    dd = x - kx0[m - 21] if d < 0 else kx1[m - 21] - x
+                    fl = max(fl, ktop[n - 21] + SEG_CLEAR_MM - SEG_SLOPE * dd)
+        return fl
+    if fl < -100.0 or ktop[m - 21] + SEG_CLEAR_MM < fl:   # over an open / a black key
+        return fl
+    g = SEG_GROW_MM
+    for d in (-1, 1):            # a white key: the black keys beside it
+        b = m + d - 21
+        if 0 <= b < kblack.shape[0] and kblack[b] and m + d != ex_a and m + d != ex_b:
+            dx = max(kx0[b] - g - x, x - kx1[b] - g, 0.0)
+            dy = max(ky0[b] - g - y, 0.0)
+            fl = max(fl, ktop[b] + SEG_CLEAR_MM - SEG_SLOPE * np.sqrt(dx * dx + dy * dy))
+    return fl
 
 
 @njit(cache=True, nogil=True)
@@ -694,13 +739,21 @@ def _seg_resid(P, parents, tips, exk, kx0, kx1, ky0, ktop, kblack, wmidi, sw_seg
     active point (segj (5·NSEG, 2), segw); returns their summed squares."""
     pt = np.empty(3)
     tot = 0.0
+    zmax = ktop[0]              # no floor is higher than the highest key top + SEG_CLEAR_MM
+    for k in range(ktop.shape[0]):
+        zmax = max(zmax, ktop[k])
+    zmax += SEG_CLEAR_MM
     for f in range(tips.shape[0]):
         for p in range(NSEG):
             r = f * NSEG + p
             ja, jb, w = _seg_point(P, parents, tips[f], p, pt)
+            if pt[2] >= zmax:
+                es[r] = 0.0
+                segj[r, 0] = -1
+                continue
             e0 = 2 if p == 3 else 0     # the tip's open keys: from EX_BEFORE_S before a strike
-            fl = seg_floor(pt[0], pt[1], kx0, kx1, ky0, ktop, kblack, wmidi, exk[f, e0],
-                           exk[f, e0 + 1])
+            fl = seg_floor_ik(pt[0], pt[1], kx0, kx1, ky0, ktop, kblack, wmidi, exk[f, e0],
+                              exk[f, e0 + 1])
             h = fl - pt[2]
             if fl > -100.0 and h > 0.0:
                 es[r] = sw_seg[f] * h
