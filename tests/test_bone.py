@@ -150,6 +150,34 @@ def test_ik_segment_floor_ramps_up_to_the_black_keys():
     assert seg_floor_ik(c.x0 + 0.25, 30.0, *ka, wm, 60, 59) < c.z1 - 20.0   # both played
 
 
+
+def test_ik_segment_rows_carry_the_floors_slope():
+    """The hand IK's segment residual takes the floor's slope where it ramps (a DIP low in
+    front of a black key may move forward off the ramp, not only up), none on a flat
+    floor, and none for the tip (its target places it)."""
+    from pianocg_plugins.bone_solver.trajectory import (NSEG, SEG_GROW_MM, SEG_SLOPE, _seg_resid,
+                                                        key_arrays, white_midis)
+    kb = standard_keyboard()
+    cs, c = kb[61], kb[60]
+    parents = np.array([-1, 0, 1, 2], dtype=np.int64)     # PIP, DIP, tip hang in a chain
+    tips = np.array([3], dtype=np.int64)
+
+    def slope_at(y, z):
+        P = np.array([[cs.centre_x, y - 30.0, 30.0], [cs.centre_x, y - 20.0, 15.0],
+                      [cs.centre_x, y, z], [cs.centre_x, y + 15.0, c.z1 - 30.0]])
+        es, segw = np.zeros(NSEG), np.zeros(NSEG)
+        segj, segg = np.full((NSEG, 2), -1, np.int64), np.zeros((NSEG, 2))
+        _seg_resid(P, parents, tips, np.full((1, 4), -1, np.int64), *key_arrays(), white_midis(),
+                   np.ones(1), es, segj, segw, segg)
+        return es, segj, segg
+
+    es, segj, segg = slope_at(cs.y0 - SEG_GROW_MM - 1.0, c.z1 + 2.0)   # the DIP on the ramp
+    assert es[0] > 0 and segj[0, 0] == 2
+    assert segg[0, 1] == pytest.approx(SEG_SLOPE, rel=1e-6) and abs(segg[0, 0]) < 1e-9
+    assert np.all(segg[3] == 0.0)                              # the tip: height only
+    es, segj, segg = slope_at(20.0, c.z1 + 0.5)                # far in front: flat
+    assert es[0] > 0 and np.all(segg[0] == 0.0)
+
 def test_speed_map_is_monotone():
     v = [speed_from_velocity(x) for x in (1, 30, 64, 100, 127)]
     assert all(a < b for a, b in zip(v, v[1:]))

@@ -611,6 +611,7 @@ SEG_CLEAR_MM = 1.0       # the segment floor: this far above the key top under t
 SEG_GROW_MM = 1.0        # ... a black key's box grown by this (a DIP meets it ahead of its edge)
 NSEG = 4                 # DIP, distal middle, PIP, and the tip itself
 SEG_BEFORE_S = 0.002     # a finger's segments may enter its key only from (just before) the strike
+SEG_GRAD_H = 0.05        # the IK takes the floor's slope over this step (mm)
 SEG_SLOPE = 4.0          # the IK's floor rises toward a neighbouring key's top this steeply near it
                          # (mm per mm; 0: it steps at the key edges)
 
@@ -733,10 +734,12 @@ def _seg_point(P, parents, tip, p, out):
 
 @njit(cache=True)
 def _seg_resid(P, parents, tips, exk, kx0, kx1, ky0, ktop, kblack, wmidi, sw_seg, es, segj,
-               segw):
+               segw, segg):
     """Residuals (sw·(floor − z) where the point is below its floor, else 0) of the
     segment points of every finger; fills es (5·NSEG), the joints and weights of each
-    active point (segj (5·NSEG, 2), segw); returns their summed squares."""
+    active point (segj (5·NSEG, 2), segw) and the floor's slope there (segg (5·NSEG, 2):
+    ∂floor/∂x, ∂floor/∂y where `seg_floor_ik` ramps, 0 at a step); returns their summed
+    squares."""
     pt = np.empty(3)
     tot = 0.0
     zmax = ktop[0]              # no floor is higher than the highest key top + SEG_CLEAR_MM
@@ -761,6 +764,21 @@ def _seg_resid(P, parents, tips, exk, kx0, kx1, ky0, ktop, kblack, wmidi, sw_seg
                 segj[r, 1] = jb
                 segw[r] = w
                 tot += es[r] * es[r]
+                # the slope (central differences): on a ramp the point may also move off
+                # it sideways, not only up; across a step (a key's edge) no slope
+                for a in range(2):
+                    if p == 3:           # (the tip: height only, its target places it)
+                        segg[r, a] = 0.0
+                        continue
+                    xp, yp = pt[0] + SEG_GRAD_H * (a == 0), pt[1] + SEG_GRAD_H * (a == 1)
+                    xm, ym = pt[0] - SEG_GRAD_H * (a == 0), pt[1] - SEG_GRAD_H * (a == 1)
+                    fp = seg_floor_ik(xp, yp, kx0, kx1, ky0, ktop, kblack, wmidi, exk[f, e0],
+                                      exk[f, e0 + 1])
+                    fm = seg_floor_ik(xm, ym, kx0, kx1, ky0, ktop, kblack, wmidi, exk[f, e0],
+                                      exk[f, e0 + 1])
+                    gr = (fp - fm) / (2.0 * SEG_GRAD_H)
+                    segg[r, a] = gr if fp > -100.0 and fm > -100.0 \
+                        and abs(gr) <= 1.5 * SEG_SLOPE else 0.0
             else:
                 es[r] = 0.0
                 segj[r, 0] = -1
@@ -814,6 +832,7 @@ def hand_ik(t, qb, targets, wts, theta_src, theta_scale, parents, offsets, dof_s
     es = np.zeros(ns)
     segj = np.full((ns, 2), -1, dtype=np.int64)
     segw = np.zeros(ns)
+    segg = np.zeros((ns, 2))
     Js = np.zeros((ns, m))
     act_n = np.zeros(nt, dtype=np.int64)       # the active segment rows of each finger
     act_r = np.zeros((nt, NSEG), dtype=np.int64)
@@ -878,7 +897,7 @@ def hand_ik(t, qb, targets, wts, theta_src, theta_scale, parents, offsets, dof_s
                 def_f += e[3 * f + a] ** 2
         if use_seg:
             def_f += _seg_resid(P, parents, tips, exk, kx0, kx1, ky0, ktop, kblack, wmidi, sws, es,
-                                segj, segw)
+                                segj, segw, segg)
         for j in range(m):
             k = idx[j]
             def_f += lam[j] * (q[k] - qb[i, k]) ** 2
@@ -929,7 +948,11 @@ def hand_ik(t, qb, targets, wts, theta_src, theta_scale, parents, offsets, dof_s
                                 continue
                             r0 = P[jj, 0] - P[jk, 0]
                             r1 = P[jj, 1] - P[jk, 1]
-                            Js[r_, c] += sws[r_ // NSEG] * ww * theta_scale[k] * (a[0] * r1 - a[1] * r0)
+                            r2 = P[jj, 2] - P[jk, 2]
+                            # d(z − floor(x, y)): the floor's slope moves the point sideways too
+                            Js[r_, c] += sws[r_ // NSEG] * ww * theta_scale[k] * (
+                                (a[0] * r1 - a[1] * r0) - segg[r_, 0] * (a[1] * r2 - a[2] * r1)
+                                - segg[r_, 1] * (a[2] * r0 - a[0] * r2))
             # gradient and Gauss-Newton matrix; the rows of one finger (its tip and
             # segment points) are zero outside its own and the wrist's columns, so only
             # the rows of the fingers both columns move are summed (the same sums)
@@ -996,7 +1019,7 @@ def hand_ik(t, qb, targets, wts, theta_src, theta_scale, parents, offsets, dof_s
                         fn += wts[i, f, a] * (targets[i, f, a] - P[tips[f], a]) ** 2
                 if use_seg:
                     fn += _seg_resid(P, parents, tips, exk, kx0, kx1, ky0, ktop, kblack, wmidi, sws,
-                                     es, segj, segw)
+                                     es, segj, segw, segg)
                 for j in range(m):
                     k = idx[j]
                     fn += lam[j] * (qn[k] - qb[i, k]) ** 2
