@@ -144,6 +144,7 @@ IK_BOUND_W = 500.0      # ... of this stiffness (mm²/rad²): joints reach a lim
 IK_CMC = 1.5            # thumb CMC regularisation, times ik_lambda
 CLEAR_WINDOW_S = 0.05    # the clearance lift looks this far ahead and behind
 HOLD_GUARD_S = 0.10      # a fingertip on its key weighs IK_CONTACT in the hand IK from this close to a hold
+HOLD_CHECK_S = 0.02      # a hold is checked (`_shorten_holds`) at this spacing
 LIFT_GUARD_S = 0.04      # the clearance lift fades out this close to a hold (strike to release)
 EX_AFTER_S = 0.02         # a finger's own key stays open to it this long after it is out ...
 EX_BEFORE_S = 0.04        # ... and opens this long before its strike
@@ -2116,7 +2117,7 @@ def _shorten_holds(traj: HandTrajectory, st: TrajectorySettings) -> set[int]:
         for e in engs:
             s = e.strike
             if s.release_s - s.time_s > e.tau + 0.01:
-                spans.append(np.arange(s.time_s + e.tau, s.release_s, 0.01))
+                spans.append(np.arange(s.time_s + e.tau, s.release_s, HOLD_CHECK_S))
     if not spans:
         return set()
     t = np.unique(np.concatenate(spans))
