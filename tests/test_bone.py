@@ -523,3 +523,49 @@ def test_stretched_chord_is_reached_with_fingers_clear_of_the_keys():
                 else:
                     assert s.target[1] <= K.WHITE_BACK_LIMIT_MM
                     assert abs(s.target[0] - k.centre_x) <= K.WHITE_SQUEEZE_MM + 1e-9
+
+
+def _strike_segments_below_tops(settings):
+    """The exercise's keyframes solved with `settings`: how many striking or holding
+    fingers (2-5) have their DIP or distal middle below the top of the key under it."""
+    from threadpoolctl import threadpool_limits
+
+    from pianocg_plugins.bone_solver import keyframes as K
+
+    score, fing = scale_arpeggio_exercise()
+    strikes = K.strikes_from(score, fing)
+    K.plan_releases(strikes)
+    surf = K.KeyboardSurface()
+    low = 0
+    for hand, side in ((0, "R"), (1, "L")):
+        arm = build_arm(side, "medium")
+        kin = Kinematics(arm)
+        frames, _ = K.group_keyframes(strikes, hand)
+        with threadpool_limits(1):
+            assert not K.solve_keyframes(arm, kin, frames, settings)
+        for kf in frames:
+            assert max(kf.error_mm.values()) <= 1.0
+            P = kin.fk(kf.q[None])[0][0]
+            for f in set(kf.strikes) | set(kf.holds):
+                if f == 0:
+                    continue
+                tip = arm.tips[f]
+                dip = arm.parents[tip]
+                for p in (P[dip], 0.5 * (P[dip] + P[tip])):
+                    top = surface_z(p[0], p[1], *surf.args(), 1.0)
+                    if top > -20.0 and p[1] > 0.0 and p[2] < top:
+                        low += 1
+                        break
+    return low
+
+
+def test_strike_seg_settings_keep_the_dip_above_the_keys():
+    """With `STRIKE_SEG` the keyframes hold the striking (and holding) fingers' DIP and
+    distal middle above the key tops, also where the contact is stiffened (`seg_stiff`),
+    the keystrokes still on their keys. (With the default segment term, 1 per mm² against
+    a stiffened contact of 100, the exercise has left-hand strikes with the DIP below the
+    key tops.)"""
+    from pianocg_plugins.bone_solver.keyframes import STRIKE_SEG, IKSettings
+
+    assert _strike_segments_below_tops(IKSettings(**STRIKE_SEG)) == 0
+    assert _strike_segments_below_tops(IKSettings()) > 0

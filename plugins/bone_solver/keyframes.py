@@ -11,8 +11,10 @@ so the fingers can still press and lift from every keyframe), minimising change 
 previous keyframe plus the load, with the striking and holding fingertips on their keys a
 little way into the key travel (`contact`), the other fingertips above the keys (and
 not hanging below them in front of the keyboard), and the DIP joint, distal segment middle
-and PIP joint of fingers 2–5 above the key tops (`w_seg`: no claw whose DIP leads it into
-a key). Each keyframe is warm-started from the
+and PIP joint of fingers 2–5 `seg_margin_mm` above the key tops (`w_seg`, times `seg_stiff`
+where the contact is stiffened: no claw whose DIP leads it into a key; `STRIKE_SEG` also
+no flat finger whose DIP the key's travel takes into the key beside it). Each keyframe is
+warm-started from the
 previous one. When a keystroke lands more than `hold_retry_mm` off, the keys still held
 are let go first (the new keystroke comes first; holds the new pose can keep stay), then
 random restarts of the hand are tried, then the chord's strike points are moved back
@@ -247,6 +249,11 @@ class IKSettings:
     clear_margin_mm: float = 3.0
     w_seg: float = 1.0          # per mm² of a DIP / distal middle / PIP below the key tops
     seg_margin_mm: float = 0.0  # ... plus this (the hand IK keeps them SEG_CLEAR_MM above)
+    seg_stiff: float = 1.0      # ... times this where the contact is stiffened (`_solve_one`).
+    # (seg_margin_mm 2 with seg_stiff 100 — the DIP held above the keys as firmly as the
+    # contact — cut benchmarks/bone.py's penetration events at strikes from 50 to 13 over
+    # its five pieces, every other figure within its target, but the exercise's closing
+    # left-hand leap then peaks at 2.8 m/s at the hand: see `STRIKE_SEG`.)
     w_prev_arm: float = 20.0    # per rad² change of an arm DOF from the previous keyframe
     w_prev_finger: float = 1.0  # per rad² change of a finger DOF
     w_post: float = 1.0
@@ -268,6 +275,16 @@ class IKSettings:
     chord_viol_mm: float = 2.0       # ... also a chord leaving a segment this far under its
                                      # clearance (`_seg_violation_mm`; 1 mm: at a key top)
     chord_viol_err_mm: float = 0.5   # ... and a keystroke this far off (at the hand's stretch)
+
+
+# Segment settings that hold the DIP and distal middle of every finger 2-5 2 mm above the
+# key tops, as firmly as the stiffened contact: `IKSettings(**STRIKE_SEG)`. Without them
+# a strike pose may leave the striking finger flat, its DIP below its own key's top or at
+# the edge of the next (the hand IK, its segment floor weighing SEG_W_CONTACT = 1 against
+# the contact's IK_CONTACT = 3, then lifts the DIP only part of the way, and the key's
+# travel takes it into the key beside). Not the default: the exercise's left-hand leap
+# then runs faster than `test_exercise_motion_is_plausible` allows.
+STRIKE_SEG = {"seg_margin_mm": 2.0, "seg_stiff": 100.0}
 
 
 def working_range(arm: ArmModel, margin_deg: float) -> tuple[np.ndarray, np.ndarray]:
@@ -693,10 +710,10 @@ def _solve_one(arm, kin, kf, st, surf, args, bounds, q_prev, wp, starts=None):
         t_ = kin.tips_of(x)[0]
         return t_, {f: float(np.linalg.norm(t_[f] - contact(kf.strikes[f]))) for f in kf.strikes}
 
-    def solve(x0, w_tip_, w_clear=w_clear, wp=wp):
+    def solve(x0, w_tip_, w_clear=w_clear, wp=wp, stiff=False):
         extra = (targets, w_tip_, w_clear, st.clear_margin_mm, *surf.args(), q_prev, wp,
-                 arm.relaxed, arm.posture_scale, st.w_post, st.w_grav, st.w_seg,
-                 st.seg_margin_mm)
+                 arm.relaxed, arm.posture_scale, st.w_post, st.w_grav,
+                 st.w_seg * (st.seg_stiff if stiff else 1.0), st.seg_margin_mm)
         xg, _ = ik_gauss_newton(x0, lo, hi, st.gn_iters, *args, *extra)
 
         def fun(q):
@@ -706,7 +723,7 @@ def _solve_one(arm, kin, kf, st, surf, args, bounds, q_prev, wp, starts=None):
     def from_start(x0, w_clear=w_clear, wp=wp):
         """Soft then stiff contact from x0: (q, tips, errs, iterations of the stiff solve)."""
         res = solve(x0, w_tip, w_clear, wp)
-        res = solve(res.x, w_tip * 100.0, w_clear, wp)
+        res = solve(res.x, w_tip * 100.0, w_clear, wp, True)
         return (res.x, *err_of(res.x), res.nit)
 
     if starts is not None:
@@ -724,7 +741,7 @@ def _solve_one(arm, kin, kf, st, surf, args, bounds, q_prev, wp, starts=None):
     tips, errs = err_of(q)
     if errs and max(errs.values()) > 0.25 * st.tol_mm:
         # tighten the contact (a stiffer penalty from where we are)
-        res = solve(q, w_tip * 100.0)
+        res = solve(q, w_tip * 100.0, stiff=True)
         q = res.x
         its += res.nit
         tips, errs = err_of(q)
