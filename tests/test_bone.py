@@ -485,6 +485,25 @@ def test_repair_leaves_fewer_points_inside_keys(exercise, monkeypatch):
     assert rep["penetration"]["max_mm"] <= plain["max_mm"] + 1e-9
 
 
+def test_nudge_lifts_fingers_out_of_keys_after_the_smoothing(exercise, monkeypatch):
+    """Without the smoother's last step (`_nudge_out`: a C2 lift of a finger still inside a
+    key by its own joints), the exercise has points inside keys (its ring and little
+    fingers just after leaving theirs); with it, fewer events, fewer samples, none deeper,
+    and the motion no jerkier than a tenth more."""
+    from pianocg_plugins.bone_solver import trajectory as tr
+    from pianocg_plugins.bone_solver.evaluate import load_and_jerk, penetration
+    anim, rep = exercise
+    monkeypatch.setattr(tr, "SMOOTH_NUDGE_ROUNDS", 0)
+    score, fing = scale_arpeggio_exercise()
+    plain_anim = animate(score, fing)
+    plain = penetration(plain_anim)
+    assert plain["events"] > 0
+    assert rep["penetration"]["events"] < plain["events"]
+    assert rep["penetration"]["samples"] < plain["samples"]
+    assert rep["penetration"]["max_mm"] <= plain["max_mm"] + 1e-9
+    assert load_and_jerk(anim)["jerk"] <= 1.1 * load_and_jerk(plain_anim)["jerk"]
+
+
 def test_stretched_chord_is_reached_with_fingers_clear_of_the_keys():
     """The Maple Leaf Rag's stretched right-hand chord B-flat3-D4-F4-B-flat4 (1-2-3-5),
     and C-D-F-B-flat, after keyframes that leave the hand in other poses: each is reached

@@ -61,7 +61,10 @@ the hand (wrist and fingers) through whole-hand inverse kinematics, over a C2 ar
    measure's test, also between grid samples) and the IK put it there, that finger's
    segment clearance weight is raised (×REPAIR_STEP a round, at most REPAIR_MAX; C2 ramps;
    never at a strike) with a margin (black keys grown, tops raised), the IK solved again
-   over the window and smoothed again.
+   over the window and smoothed again. Last (`_nudge_out`), a point still inside a key
+   (at a grid sample or between two) is lifted out by its finger's joints in a C2 bump:
+   the smallest (linearised) change that clears it — not a pull onto the per-sample IK,
+   whose kinks the smoothing removed.
    The per-sample IK now and then changes branch or meets a limit: without this, a kink
    (a large jerk) in the joints and a jump in the markers.
 
@@ -125,6 +128,12 @@ SMOOTH_FINGER_LAMBDA = (3.0, 1.0, 1.0, 1.0, 3.0)  # ... times this for each fing
 SMOOTH_ROUNDS = 4         # ... re-run where the smoothed motion enters a key the IK avoided,
 SMOOTH_HOLD_W = 1.0e4     # ... held to the IK there with this weight
 SMOOTH_HOLD_N = 6         # ... over this many samples either side
+SMOOTH_NUDGE_TOL_MM = 0.7  # ... and last, a finger point still deeper than this in a key ...
+SMOOTH_NUDGE_MARGIN_MM = 0.5  # ... is lifted this far out by that finger's joints (`_nudge_out`) ...
+SMOOTH_NUDGE_RAD = 0.15   # ... at most this much a joint ...
+SMOOTH_NUDGE_S = 0.05     # ... in a C2 bump with ramps this long ...
+SMOOTH_NUDGE_ROUNDS = 3   # ... checked again this many times
+SMOOTH_NUDGE_FD = 1e-3    # ... (the finite-difference step of its depth gradient, rad)
 REPAIR_ROUNDS = 3        # verify and repair (after the smoothing): rounds ...
 REPAIR_TOL_MM = 0.9      # ... where a finger point is deeper than this in a key (at a grid
                          #     sample, where the IK put it too, or between two samples)
@@ -1899,7 +1908,125 @@ def smooth_hand(traj: HandTrajectory, t_end: float, rate: float = SMOOTH_RATE_HZ
                 todo = set(range(-1, 5))
         if not todo:
             break
+    if out_prev is not None:       # the last smoothing round's changes (not checked above)
+        r = np.flatnonzero(np.any(np.abs(out - out_prev) > 1e-7, axis=1))
+        if len(r):
+            qs = qb[r]
+            qs[:, ik] = np.clip(qs[:, ik] + out[r], arm.lo[ik], arm.hi[ik])
+            P[r] = traj.kin.points(qs)
+    _nudge_out(traj, t, out, ik, qb, P, points, rep, owner)
     traj.smooth = (make_interp_spline(t, out, k=3), col)
+
+
+def _nudge_out(traj: HandTrajectory, t, out, ik, qb, P, points, rep: "_Repair",
+               owner) -> None:
+    """Last step of `smooth_hand` (in place on `out`, the smoothed deviations, and `P`, their
+    joint positions): wherever a point of finger f is still more than SMOOTH_NUDGE_TOL_MM
+    inside a key (at a grid sample or at the spline's midpoint between two: the measure
+    oversamples), its deepest moment gets the minimal-norm change of that finger's joints
+    that, linearised (finite differences), puts the point SMOOTH_NUDGE_MARGIN_MM out
+    (at most SMOOTH_NUDGE_RAD a joint), added as a C2 bump (1 over the run, cubic B-spline
+    ramps SMOOTH_NUDGE_S wide) — a smooth lift, not a pull onto the per-sample IK, whose
+    branch changes the smoothing exists to remove (blending onto the IK there raised the
+    jerk past the linear baseline's). A millimetre of smoothing at a black key's front
+    face, the relax pull on a free finger or the little finger's heavy smoothing across a
+    fast lift is undone this way. Not at the hand's strikes for a finger on or about to
+    strike its key (ramped in over SMOOTH_NUDGE_S after REPAIR_STRIKE_S); the wrist is
+    left alone (it carries the other fingers). SMOOTH_NUDGE_ROUNDS rounds, each checking
+    again."""
+    from scipy.interpolate import make_interp_spline
+    from scipy.ndimage import maximum_filter1d
+
+    n = len(t)
+    if n < 8 or SMOOTH_NUDGE_ROUNDS <= 0:
+        return
+    arm = traj.arm
+    rate = 1.0 / (t[1] - t[0])
+    pad = max(int(round(SMOOTH_NUDGE_S * rate)), 1)
+    u = np.linspace(-2.0, 2.0, 2 * pad + 1)
+    au = np.abs(u)
+    k = np.where(au < 1, 4 - 6 * au ** 2 + 3 * au ** 3, np.clip(2 - au, 0, None) ** 3)
+    kern = k / k.sum()
+    rows = np.arange(n)
+    tol = SMOOTH_NUDGE_TOL_MM
+    # no nudge at the hand's strikes, ramped in as slowly as the nudge itself
+    ts = np.unique([e.strike.time_s for es in traj.engagements.values() for e in es])
+    gw = np.ones(n)
+    if len(ts):
+        j = np.clip(np.searchsorted(ts, t), 1, max(len(ts) - 1, 1))
+        near = np.abs(t - ts[np.minimum(j, len(ts) - 1)])
+        if len(ts) > 1:
+            near = np.minimum(near, np.abs(t - ts[j - 1]))
+        gw = _minjerk(np.clip((near - REPAIR_STRIKE_S) / SMOOTH_NUDGE_S, 0.0, 1.0))
+    guard = [None] * 5                 # per finger: a free finger's tip has no target
+
+    for _ in range(SMOOTH_NUDGE_ROUNDS):
+        # each finger's depth at the grid samples and at the midpoints after them
+        low = np.zeros((n, 5), bool)
+        dg = np.zeros((n, 5))
+        for f in range(5):
+            pts = points(P, f)
+            low[:, f] = np.min(np.stack([p[:, 2] for p in pts]), axis=0) < BLACK_HEIGHT + 4.0
+            r = np.flatnonzero(low[:, f])
+            if len(r):
+                dg[r, f] = rep.depths([np.ascontiguousarray(p[r]) for p in pts], f, r)
+        dmid = np.zeros((n, 5))
+        lw = low.any(axis=1)
+        cand = np.flatnonzero(lw[:-1] | lw[1:])
+        sp = None
+        if len(cand):
+            sp = make_interp_spline(t, out, k=3)
+            qm = rep.qbm[cand].copy()
+            qm[:, ik] = np.clip(qm[:, ik] + sp(rep.tm[cand]), arm.lo[ik], arm.hi[ik])
+            Pm = traj.kin.points(qm)
+            for f in range(5):
+                dmid[cand, f] = rep._deepest(points(Pm, f),
+                                             np.ascontiguousarray(rep.own_m[f][cand]))
+        changed = np.zeros(n, bool)
+        for f in range(5):
+            dd = np.maximum(dg[:, f], dmid[:, f])
+            if not np.any(dd > tol):
+                continue
+            if guard[f] is None:
+                guard[f] = np.maximum(gw, 1.0 - traj.contact(f, t))
+            ins = (dd > tol) & (guard[f] > 0.5)
+            if not ins.any():
+                continue
+            st = np.flatnonzero(np.diff(np.concatenate([[0], ins.astype(int)])) == 1)
+            en = np.flatnonzero(np.diff(np.concatenate([ins.astype(int), [0]])) == -1)
+            cols = np.flatnonzero(owner == f)
+            for a, b in zip(st, en):
+                i = a + int(np.argmax(dd[a:b + 1]))
+                if dmid[i, f] >= dg[i, f]:        # the deepest moment is a midpoint
+                    q0 = rep.qbm[i].copy()
+                    q0[ik] = np.clip(q0[ik] + sp(rep.tm[i]), arm.lo[ik], arm.hi[ik])
+                    own = rep.own_m[f][i:i + 1]
+                else:
+                    q0 = qb[i].copy()
+                    q0[ik] = np.clip(q0[ik] + out[i], arm.lo[ik], arm.hi[ik])
+                    own = rep.own[f][i:i + 1]
+                Q = np.repeat(q0[None], len(cols) + 1, axis=0)
+                Q[np.arange(1, len(cols) + 1), ik[cols]] += SMOOTH_NUDGE_FD
+                Pq = traj.kin.points(Q)
+                dq = rep._deepest(points(Pq, f), np.ascontiguousarray(np.repeat(own, len(Q), 0)))
+                g = (dq[1:] - dq[0]) / SMOOTH_NUDGE_FD
+                gg = float(g @ g)
+                if gg < 1e-6:
+                    continue
+                step = np.clip(-(dq[0] + SMOOTH_NUDGE_MARGIN_MM) * g / gg,
+                               -SMOOTH_NUDGE_RAD, SMOOTH_NUDGE_RAD)
+                m = np.zeros(n)
+                m[a:min(b + 2, n)] = 1.0        # (a midpoint run: both its samples)
+                bump = np.convolve(maximum_filter1d(m, 2 * pad + 1, mode="nearest"), kern,
+                                   mode="same") * guard[f]
+                out[:, cols] += bump[:, None] * step[None, :]
+                changed |= bump > 0
+        if not changed.any():
+            break
+        r = rows[changed]
+        qs = qb[r]
+        qs[:, ik] = np.clip(qs[:, ik] + out[r], arm.lo[ik], arm.hi[ik])
+        P[r] = traj.kin.points(qs)
 
 
 class _Repair:
