@@ -133,6 +133,7 @@ SMOOTH_NUDGE_MARGIN_MM = 0.5  # ... is lifted this far out by that finger's join
 SMOOTH_NUDGE_RAD = 0.15   # ... at most this much a joint ...
 SMOOTH_NUDGE_S = 0.05     # ... in a C2 bump with ramps this long ...
 SMOOTH_NUDGE_ROUNDS = 3   # ... checked again this many times
+SMOOTH_NUDGE_HELD = 1.0   # ... for a finger on its key, allowed away from strikes this much (0: only as it leaves the key)
 SMOOTH_NUDGE_FD = 1e-3    # ... (the finite-difference step of its depth gradient, rad)
 REPAIR_ROUNDS = 3        # verify and repair (after the smoothing): rounds ...
 REPAIR_TOL_MM = 0.9      # ... where a finger point is deeper than this in a key (at a grid
@@ -1988,7 +1989,7 @@ def _nudge_out(traj: HandTrajectory, t, out, ik, qb, P, points, rep: "_Repair",
             if not np.any(dd > tol):
                 continue
             if guard[f] is None:
-                guard[f] = np.maximum(gw, 1.0 - traj.contact(f, t))
+                guard[f] = np.maximum(gw * SMOOTH_NUDGE_HELD, 1.0 - traj.contact(f, t))
             ins = (dd > tol) & (guard[f] > 0.5)
             if not ins.any():
                 continue
