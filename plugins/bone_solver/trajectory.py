@@ -1802,6 +1802,13 @@ def _key_window(traj: HandTrajectory, f: int, t: np.ndarray) -> np.ndarray:
     return out
 
 
+def _c2_kernel(half: int) -> np.ndarray:
+    """The cubic B-spline kernel over ±half samples, summing to 1: convolved with a running
+    maximum it gives a C2 curve never below the values the maximum covers."""
+    au = np.abs(np.linspace(-2.0, 2.0, 2 * half + 1))
+    k = np.where(au < 1, 4 - 6 * au ** 2 + 3 * au ** 3, np.clip(2 - au, 0, None) ** 3)
+    return k / k.sum()
+
 def _soft_mask(m: np.ndarray, n: int) -> np.ndarray:
     """A boolean mask eroded by n samples and ramped smoothly (two box filters of n) back
     up: 0 wherever m is False, 1 well inside its True runs, no step between."""
@@ -1968,10 +1975,7 @@ def _nudge_out(traj: HandTrajectory, t, out, ik, qb, P, points, rep: "_Repair",
     arm = traj.arm
     rate = 1.0 / (t[1] - t[0])
     pad = max(int(round(SMOOTH_NUDGE_S * rate)), 1)
-    u = np.linspace(-2.0, 2.0, 2 * pad + 1)
-    au = np.abs(u)
-    k = np.where(au < 1, 4 - 6 * au ** 2 + 3 * au ** 3, np.clip(2 - au, 0, None) ** 3)
-    kern = k / k.sum()
+    kern = _c2_kernel(pad)
     rows = np.arange(n)
     tol = SMOOTH_NUDGE_TOL_MM
     # no nudge at the hand's strikes, ramped in as slowly as the nudge itself
@@ -2073,10 +2077,7 @@ class _Repair:
         self.boost = np.ones((n, 5))
         self.pad = max(int(round(REPAIR_PAD_S * rate)), 1)
         self.lead = max(int(round(REPAIR_LEAD_S * rate)), 1)
-        u = np.linspace(-2.0, 2.0, 2 * self.pad + 1)
-        au = np.abs(u)
-        k = np.where(au < 1, 4 - 6 * au ** 2 + 3 * au ** 3, np.clip(2 - au, 0, None) ** 3)
-        self.kern = k / k.sum()
+        self.kern = _c2_kernel(self.pad)
         self.solve_rows = np.zeros(0, dtype=np.int64)
         self.keep = np.zeros(0, bool)
         self.wcap = np.full((n, 5), SMOOTH_CONTACT_W)
@@ -2210,10 +2211,7 @@ def clearance_lifts(traj: HandTrajectory, rate: float = 200.0, window_s: float =
     qb = np.clip(traj.base(t), traj.arm.lo, traj.arm.hi)
     P = traj.kin.points(qb)
     hw = max(int(round(window_s * rate)), 1)
-    u = np.linspace(-2.0, 2.0, 2 * hw + 1)
-    au = np.abs(u)
-    kern = np.where(au < 1, 4 - 6 * au ** 2 + 3 * au ** 3, np.clip(2 - au, 0, None) ** 3)
-    kern /= kern.sum()
+    kern = _c2_kernel(hw)
     for f in range(5):
         b = np.ascontiguousarray(P[:, traj.arm.tips[f]])
         p = plan_targets(t, b, *traj.plans[f].arrays(), *key_arrays())
