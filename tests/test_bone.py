@@ -155,8 +155,9 @@ def test_ik_segment_rows_carry_the_floors_slope():
     """The hand IK's segment residual takes the floor's slope where it ramps (a DIP low in
     front of a black key may move forward off the ramp, not only up), none on a flat
     floor, and none for the tip (its target places it)."""
-    from pianocg_plugins.bone_solver.trajectory import (NSEG, SEG_GROW_MM, SEG_SLOPE, _seg_resid,
-                                                        key_arrays, white_midis)
+    from pianocg_plugins.bone_solver.trajectory import (NSEG, SEG_CLEAR_MM, SEG_GROW_MM,
+                                                        SEG_SLOPE, _seg_resid, key_arrays,
+                                                        white_midis)
     kb = standard_keyboard()
     cs, c = kb[61], kb[60]
     parents = np.array([-1, 0, 1, 2], dtype=np.int64)     # PIP, DIP, tip hang in a chain
@@ -167,8 +168,9 @@ def test_ik_segment_rows_carry_the_floors_slope():
                       [cs.centre_x, y, z], [cs.centre_x, y + 15.0, c.z1 - 30.0]])
         es, segw = np.zeros(NSEG), np.zeros(NSEG)
         segj, segg = np.full((NSEG, 2), -1, np.int64), np.zeros((NSEG, 2))
-        _seg_resid(P, parents, tips, np.full((1, 4), -1, np.int64), *key_arrays(), white_midis(),
-                   np.ones(1), es, segj, segw, segg)
+        ka = key_arrays()
+        _seg_resid(P, parents, tips, np.full((1, 4), -1, np.int64), *ka, white_midis(),
+                   np.ones(1), es, segj, segw, segg, np.max(ka[3]) + SEG_CLEAR_MM)
         return es, segj, segg
 
     es, segj, segg = slope_at(cs.y0 - SEG_GROW_MM - 1.0, c.z1 + 2.0)   # the DIP on the ramp

@@ -745,18 +745,15 @@ def _seg_point(P, parents, tip, p, out):
 
 @njit(cache=True)
 def _seg_resid(P, parents, tips, exk, kx0, kx1, ky0, ktop, kblack, wmidi, sw_seg, es, segj,
-               segw, segg):
+               segw, segg, zmax):
     """Residuals (sw·(floor − z) where the point is below its floor, else 0) of the
     segment points of every finger; fills es (5·NSEG), the joints and weights of each
     active point (segj (5·NSEG, 2), segw) and the floor's slope there (segg (5·NSEG, 2):
     ∂floor/∂x, ∂floor/∂y where `seg_floor_ik` ramps, 0 at a step); returns their summed
-    squares."""
+    squares. A point at or above `zmax` (no floor is higher: the highest key top +
+    SEG_CLEAR_MM) is clear without a look at the keys."""
     pt = np.empty(3)
     tot = 0.0
-    zmax = ktop[0]              # no floor is higher than the highest key top + SEG_CLEAR_MM
-    for k in range(ktop.shape[0]):
-        zmax = max(zmax, ktop[k])
-    zmax += SEG_CLEAR_MM
     for f in range(tips.shape[0]):
         for p in range(NSEG):
             r = f * NSEG + p
@@ -777,10 +774,11 @@ def _seg_resid(P, parents, tips, exk, kx0, kx1, ky0, ktop, kblack, wmidi, sw_seg
                 tot += es[r] * es[r]
                 # the slope (central differences): on a ramp the point may also move off
                 # it sideways, not only up; across a step (a key's edge) no slope
+                if p == 3:               # (the tip: height only, its target places it)
+                    segg[r, 0] = 0.0
+                    segg[r, 1] = 0.0
+                    continue
                 for a in range(2):
-                    if p == 3:           # (the tip: height only, its target places it)
-                        segg[r, a] = 0.0
-                        continue
                     xp, yp = pt[0] + SEG_GRAD_H * (a == 0), pt[1] + SEG_GRAD_H * (a == 1)
                     xm, ym = pt[0] - SEG_GRAD_H * (a == 0), pt[1] - SEG_GRAD_H * (a == 1)
                     fp = seg_floor_ik(xp, yp, kx0, kx1, ky0, ktop, kblack, wmidi, exk[f, e0],
@@ -845,6 +843,7 @@ def hand_ik(t, qb, targets, wts, theta_src, theta_scale, parents, offsets, dof_s
     segw = np.zeros(ns)
     segg = np.zeros((ns, 2))
     Js = np.zeros((ns, m))
+    zmax = np.max(ktop) + SEG_CLEAR_MM         # no segment floor is higher than this
     act_n = np.zeros(nt, dtype=np.int64)       # the active segment rows of each finger
     act_r = np.zeros((nt, NSEG), dtype=np.int64)
     # per solved coordinate, the fingers whose tip (and segment points) it moves (bits)
@@ -908,7 +907,7 @@ def hand_ik(t, qb, targets, wts, theta_src, theta_scale, parents, offsets, dof_s
                 def_f += e[3 * f + a] ** 2
         if use_seg:
             def_f += _seg_resid(P, parents, tips, exk, kx0, kx1, ky0, ktop, kblack, wmidi, sws, es,
-                                segj, segw, segg)
+                                segj, segw, segg, zmax)
         for j in range(m):
             k = idx[j]
             def_f += lam[j] * (q[k] - qb[i, k]) ** 2
@@ -1030,7 +1029,7 @@ def hand_ik(t, qb, targets, wts, theta_src, theta_scale, parents, offsets, dof_s
                         fn += wts[i, f, a] * (targets[i, f, a] - P[tips[f], a]) ** 2
                 if use_seg:
                     fn += _seg_resid(P, parents, tips, exk, kx0, kx1, ky0, ktop, kblack, wmidi, sws,
-                                     es, segj, segw, segg)
+                                     es, segj, segw, segg, zmax)
                 for j in range(m):
                     k = idx[j]
                     fn += lam[j] * (qn[k] - qb[i, k]) ** 2
