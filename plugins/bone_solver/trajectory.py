@@ -85,7 +85,7 @@ from workbench.model import standard_keyboard
 from workbench.model.keyboard import KEY_DIP_MM
 
 from .anatomy import ArmModel
-from .keyframes import CONTACT_DEPTH_MM, Keyframe, Strike
+from .keyframes import CONTACT_DEPTH_MM, SEG_CLEAR_MM, Keyframe, Strike
 from .kinematics import Kinematics, _fk, _rot
 
 REST_LIFT_MM = 5.0
@@ -618,7 +618,7 @@ def _barrier(x, lo, hi, m):
 # pass through the black keys behind).
 SEG_W = 6.0
 SEG_W_CONTACT = 1.0      # ... and this while the finger holds a key (the contact ramps)
-SEG_CLEAR_MM = 1.0       # the segment floor: this far above the key top under the point
+# (SEG_CLEAR_MM, from keyframes: the segment floor is this far above the key top under the point)
 SEG_GROW_MM = 1.0        # ... a black key's box grown by this (a DIP meets it ahead of its edge)
 NSEG = 4                 # DIP, distal middle, PIP, and the tip itself
 SEG_BEFORE_S = 0.002     # a finger's segments may enter its key only from (just before) the strike
@@ -1808,6 +1808,17 @@ def _c2_kernel(half: int) -> np.ndarray:
     k = np.where(au < 1, 4 - 6 * au ** 2 + 3 * au ** 3, np.clip(2 - au, 0, None) ** 3)
     return k / k.sum()
 
+
+def _strike_distance(traj: HandTrajectory, t: np.ndarray) -> np.ndarray:
+    """How far (s) each time is from the nearest strike of the hand (inf: none)."""
+    ts = np.unique([e.strike.time_s for es in traj.engagements.values() for e in es])
+    if not len(ts):
+        return np.full(len(t), np.inf)
+    i = np.clip(np.searchsorted(ts, t), 1, max(len(ts) - 1, 1))
+    near = np.abs(t - ts[np.minimum(i, len(ts) - 1)])
+    return np.minimum(near, np.abs(t - ts[i - 1])) if len(ts) > 1 else near
+
+
 def _soft_mask(m: np.ndarray, n: int) -> np.ndarray:
     """A boolean mask eroded by n samples and ramped smoothly (two box filters of n) back
     up: 0 wherever m is False, 1 well inside its True runs, no step between."""
@@ -1978,14 +1989,8 @@ def _nudge_out(traj: HandTrajectory, t, out, ik, qb, P, points, rep: "_Repair",
     rows = np.arange(n)
     tol = SMOOTH_NUDGE_TOL_MM
     # no nudge at the hand's strikes, ramped in as slowly as the nudge itself
-    ts = np.unique([e.strike.time_s for es in traj.engagements.values() for e in es])
-    gw = np.ones(n)
-    if len(ts):
-        j = np.clip(np.searchsorted(ts, t), 1, max(len(ts) - 1, 1))
-        near = np.abs(t - ts[np.minimum(j, len(ts) - 1)])
-        if len(ts) > 1:
-            near = np.minimum(near, np.abs(t - ts[j - 1]))
-        gw = _minjerk(np.clip((near - REPAIR_STRIKE_S) / SMOOTH_NUDGE_S, 0.0, 1.0))
+    near = _strike_distance(traj, t)
+    gw = _minjerk(np.clip((near - REPAIR_STRIKE_S) / SMOOTH_NUDGE_S, 0.0, 1.0))
     guard = [None] * 5                 # per finger: a free finger's tip has no target
 
     for _ in range(SMOOTH_NUDGE_ROUNDS):
@@ -2004,12 +2009,7 @@ def _nudge_out(traj: HandTrajectory, t, out, ik, qb, P, points, rep: "_Repair",
         sp = None
         if len(cand):
             sp = make_interp_spline(t, out, k=3)
-            qm = rep.qbm[cand].copy()
-            qm[:, ik] = np.clip(qm[:, ik] + sp(rep.tm[cand]), arm.lo[ik], arm.hi[ik])
-            Pm = traj.kin.points(qm)
-            for f in range(5):
-                dmid[cand, f] = rep._deepest(points(Pm, f),
-                                             np.ascontiguousarray(rep.own_m[f][cand]))
+            dmid[cand] = rep.mid_depths(sp, ik, points, cand)
         changed = np.zeros(n, bool)
         for f in range(5):
             dd = np.maximum(dg[:, f], dmid[:, f])
@@ -2082,12 +2082,8 @@ class _Repair:
         self.wcap = np.full((n, 5), SMOOTH_CONTACT_W)
         # no boost at the hand's strikes (a tip must meet its target there, and the fingers
         # share the wrist)
-        ts = np.unique([e.strike.time_s for es in traj.engagements.values() for e in es])
-        g = np.ones(n)
-        if len(ts):
-            i = np.clip(np.searchsorted(ts, t), 1, len(ts)) if len(ts) > 1 else np.ones(n, int)
-            near = np.minimum(np.abs(t - ts[i - 1]), np.abs(t - ts[np.minimum(i, len(ts) - 1)]))
-            g = _minjerk(np.maximum(near - REPAIR_STRIKE_S, 0.0) / REPAIR_STRIKE_S)
+        near = _strike_distance(traj, t)
+        g = _minjerk(np.maximum(near - REPAIR_STRIKE_S, 0.0) / REPAIR_STRIKE_S)
         self.guard = np.repeat(g[:, None], 5, axis=1)
         self.h = t[1] - t[0] if n > 1 else 1.0 / SMOOTH_RATE_HZ
         self.tm = t[:-1] + 0.5 * self.h
@@ -2112,17 +2108,23 @@ class _Repair:
         cand = np.flatnonzero((low[:-1] | low[1:]) & (moved[:-1] | moved[1:]))
         if not len(cand):
             return flags
-        arm = self.traj.arm
-        qm = self.qbm[cand].copy()
-        sp = make_interp_spline(self.t, out, k=3)
-        qm[:, ik] = np.clip(qm[:, ik] + sp(self.tm[cand]), arm.lo[ik], arm.hi[ik])
-        Pm = self.traj.kin.points(qm)
+        d = self.mid_depths(make_interp_spline(self.t, out, k=3), ik, points, cand)
         for f in range(5):
-            d = self._deepest(points(Pm, f), np.ascontiguousarray(self.own_m[f][cand]))
-            b = cand[(d > REPAIR_TOL_MM) & ~inside_at[cand, f] & ~inside_at[cand + 1, f]]
+            b = cand[(d[:, f] > REPAIR_TOL_MM) & ~inside_at[cand, f] & ~inside_at[cand + 1, f]]
             flags[b, f] = True
             flags[b + 1, f] = True
         return flags
+
+    def mid_depths(self, sp, ik, points, cand) -> np.ndarray:
+        """(len(cand), 5) each finger's deepest point below the key tops at the midpoints
+        `cand` (after those grid samples) of the smoothed motion `sp` (the spline of its
+        deviations in the IK's columns `ik`), its engaged key there excluded."""
+        arm = self.traj.arm
+        qm = self.qbm[cand].copy()
+        qm[:, ik] = np.clip(qm[:, ik] + sp(self.tm[cand]), arm.lo[ik], arm.hi[ik])
+        Pm = self.traj.kin.points(qm)
+        return np.stack([self._deepest(points(Pm, f), np.ascontiguousarray(self.own_m[f][cand]))
+                         for f in range(5)], axis=1)
 
     def depths(self, pts, f: int, rows=None) -> np.ndarray:
         """Deepest of the points `pts` (each (n, 3)) of finger f below the key top under it
