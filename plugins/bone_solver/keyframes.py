@@ -249,11 +249,8 @@ class IKSettings:
     clear_margin_mm: float = 3.0
     w_seg: float = 1.0          # per mm² of a DIP / distal middle / PIP below the key tops
     seg_margin_mm: float = 0.0  # ... plus this (the hand IK keeps them SEG_CLEAR_MM above)
-    seg_stiff: float = 1.0      # ... times this where the contact is stiffened (`_solve_one`).
-    # (seg_margin_mm 2 with seg_stiff 100 — the DIP held above the keys as firmly as the
-    # contact — cut benchmarks/bone.py's penetration events at strikes from 50 to 13 over
-    # its five pieces, every other figure within its target, but the exercise's closing
-    # left-hand leap then peaks at 2.8 m/s at the hand: see `STRIKE_SEG`.)
+    seg_stiff: float = 1.0      # ... times this where the contact is stiffened (`_solve_one`;
+                                #     `STRIKE_SEG`: why not more by default)
     w_prev_arm: float = 20.0    # per rad² change of an arm DOF from the previous keyframe
     w_prev_finger: float = 1.0  # per rad² change of a finger DOF
     w_post: float = 1.0
@@ -282,8 +279,12 @@ class IKSettings:
 # a strike pose may leave the striking finger flat, its DIP below its own key's top or at
 # the edge of the next (the hand IK, its segment floor weighing SEG_W_CONTACT = 1 against
 # the contact's IK_CONTACT = 3, then lifts the DIP only part of the way, and the key's
-# travel takes it into the key beside). Not the default: the exercise's left-hand leap
-# then runs faster than `test_exercise_motion_is_plausible` allows.
+# travel takes it into the key beside). Measured with benchmarks/bone.py (session 4):
+# penetration events over its five pieces 28 -> 4, but Maple Leaf's solve time 0.103 x
+# music (the keyframes' CPU doubles: `_refine` runs 39 times instead of 11), its jerk ratio
+# 0.86-0.94, the performed take's tip error 1.99 mm, and the exercise's left-hand leap
+# faster than `test_exercise_motion_is_plausible` allows (2.78 m/s at the hand). So not
+# the default.
 STRIKE_SEG = {"seg_margin_mm": 2.0, "seg_stiff": 100.0}
 
 
