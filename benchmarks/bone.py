@@ -139,13 +139,19 @@ def main() -> int:
             "load < linear": L["load"] < LL["load"],
             "jerk < linear": L["jerk"] < LL["jerk"],
             "all reachable": len(ok_rows) == len(rows),
+        }
+        # the benchmark's own plausibility checks (not the issue's figures): a fast leap the
+        # score demands can pass these speeds; a jump frame is an artefact
+        plausible = {
             "fingertips <= 3 m/s": mo["fingertip_speed_max_m_s"] <= 3.0,
             "hand <= 2 m/s": mo["hand_speed_max_m_s"] <= 2.0,
             "no jump frames": mo["jump_frames"] == 0,
         }
         bad = [k for k, v in checks.items() if not v]
         all_ok &= not bad
-        print("  done-when             " + ("all met" if not bad else "NOT met: " + ", ".join(bad)))
+        print("  done-when (issue)     " + ("all met" if not bad else "NOT met: " + ", ".join(bad)))
+        odd = [k for k, v in plausible.items() if not v]
+        print("  plausibility (own)    " + ("all met" if not odd else "NOT met: " + ", ".join(odd)))
     return 0
 
 
