@@ -44,7 +44,10 @@ from workbench.model import Fingering, Score, standard_keyboard
 from workbench.model.keyboard import HIGHEST_MIDI, KEY_DIP_MM, LOWEST_MIDI
 
 from .anatomy import FINGERS, ArmModel
-from .kinematics import Kinematics, ik_gauss_newton, ik_objective, surface_z
+from numba import njit
+
+from .kinematics import (Kinematics, _ik_terms, _pose, ik_gauss_newton, ik_objective,
+                         surface_z)
 from .lbfgsb import minimize_lbfgsb
 
 CHORD_TOL_S = 0.002
@@ -272,6 +275,24 @@ class IKSettings:
     chord_viol_mm: float = 2.0       # ... also a chord leaving a segment this far under its
                                      # clearance (`_seg_violation_mm`; 1 mm: at a key top)
     chord_viol_err_mm: float = 0.5   # ... and a keystroke this far off (at the hand's stretch)
+    # the striking fingers' arch and DIP over their own keys (`_arch_terms`), on every
+    # keyframe (off: changing poses where nothing is at risk moves the whole warm-started
+    # chain; the exercise's left hand then leaps faster than 2.5 m/s) ...
+    w_arch: float = 0.0         # per mm² of a striking (holding) finger's DIP below its tip
+    arch_mm: float = 1.0        # ... plus this
+    arch_holds: bool = True     # ... a holding finger too
+    w_lat: float = 0.0          # per mm² of a striking finger's DIP / distal middle beside its
+    lat_margin_mm: float = 1.0  # ... white key, nearer its edge than this
+    # ... and only on a strike pose at risk (`_strike_risk`, `_arch_fix`): solved again
+    fix_w_arch: float = 100.0   # ... with these w_arch, w_lat (as stiff as the contact;
+    fix_w_lat: float = 100.0    #     0, 0: not), arch_mm and lat_margin_mm as above
+    fix_arch_mm: float = 0.0    # at risk: a striking DIP less than this above its fingertip,
+    fix_out_mm: float = 0.5     # ... or more than this beyond its white key's edge and
+    fix_sink_mm: float = 3.0    #     lower than this above the key tops
+    fix_ok_mm: float = 0.5      # the stiff contact alone first; a keystroke further off than
+                                # this: also soft then stiff, the nearer kept
+    fix_err_mm: float = 1.0     # the new pose kept if its keystrokes are within this (or as
+                                # close as before) and it is no longer at risk
 
 
 # Segment settings that hold the DIP and distal middle of every finger 2-5 2 mm above the
@@ -467,6 +488,10 @@ def solve_keyframes(arm: ArmModel, kin: Kinematics, frames: list[Keyframe],
             q, tips, errs, its2 = _solve_one(arm, kin, kf, st, surf, args, bounds, q_prev,
                                              w_prev if n > 0 else w_prev * 0.0)
             its += its2
+        if st.fix_w_arch > 0.0 or st.fix_w_lat > 0.0:
+            q, tips, errs, its2 = _arch_fix(arm, kin, kf, st, surf, args, bounds, q_prev,
+                                            w_prev if n > 0 else w_prev * 0.0, q, tips, errs)
+            its += its2
         kf.q, kf.tips, kf.error_mm, kf.iterations = q, tips, errs, its
         for f, e in errs.items():
             if e > st.tol_mm:
@@ -520,6 +545,57 @@ def _move_strike_points(arm, kin, kf, st, surf, args, bounds, q_prev, wp, q, tip
     for f, s in kf.strikes.items():
         s.target = best[4][f]
     return best[1], best[2], best[3], its
+
+
+def _strike_risk(arm, kin, kf, q, st) -> bool:
+    """Whether the pose q leaves a striking finger 2-5 on a white key with its DIP less
+    than `fix_arch_mm` above its fingertip (before the strike the DIP leads the finger into its own key), or with
+    its DIP beside its key over the next white key (more than `fix_out_mm` beyond the
+    edge) and less than `fix_sink_mm` above the key tops (the key's travel takes the DIP,
+    sinking with the tip, into that neighbour)."""
+    kb = standard_keyboard()
+    P = kin.fk(q[None])[0][0]
+    for f, s in kf.strikes.items():
+        k = kb[s.midi]
+        if f == 0 or k.black:
+            continue
+        tip = arm.tips[f]
+        dip = arm.parents[tip]
+        x, z = float(P[dip, 0]), float(P[dip, 2])
+        if z < float(P[tip, 2]) + st.fix_arch_mm:
+            return True
+        if z < k.z1 + st.fix_sink_mm and not (k.x0 - st.fix_out_mm <= x
+                                              <= k.x1 + st.fix_out_mm):
+            return True
+    return False
+
+
+def _arch_fix(arm, kin, kf, st, surf, args, bounds, q_prev, wp, q, tips, errs):
+    """A keyframe whose pose leaves a striking finger at risk (`_strike_risk`): solved
+    again from that pose with the striking fingers arched (their DIP `arch_mm` above the
+    tip, weight `fix_w_arch`) and their DIP and distal middle over their own white keys
+    (`fix_w_lat`); the new pose kept if it is no longer at risk and its keystrokes are
+    within `fix_err_mm` (or no further off than before). Only such keyframes: the arch
+    and the lateral terms on every keyframe change the poses (and through the warm starts
+    the whole chain) where nothing was at risk. Returns (q, tips, errs, iterations)."""
+    if not errs or not _strike_risk(arm, kin, kf, q, st):
+        return q, tips, errs, 0
+    fst = replace(st, w_arch=st.fix_w_arch, w_lat=st.fix_w_lat, arch_holds=False)
+    best = None
+    its = 0
+    for stiff_only in (True, False):
+        q2, tips2, errs2, its2 = _solve_one(arm, kin, kf, fst, surf, args, bounds, q_prev, wp,
+                                            [q], stiff_only=stiff_only)
+        its += its2
+        e2 = max(errs2.values())
+        if e2 <= max(st.fix_err_mm, max(errs.values())) and (best is None or e2 < best[0]) \
+                and not _strike_risk(arm, kin, kf, q2, st):
+            best = (e2, q2, tips2, errs2)
+        if best is not None and best[0] <= st.fix_ok_mm:
+            break
+    if best is not None:
+        return best[1], best[2], best[3], its
+    return q, tips, errs, its
 
 
 REFINE_SD = (0.25, 0.5)   # spread (rad) of the refine starts around the best pose
@@ -690,9 +766,146 @@ def _chord_search(arm, kin, kf, st, surf, args, q_prev, wp, q, tips, errs, templ
     return best[1], best[2], best[3], its
 
 
-def _solve_one(arm, kin, kf, st, surf, args, bounds, q_prev, wp, starts=None):
+@njit(cache=True)
+def _arch_terms(q, theta_src, theta_scale, parents, offsets, dof_start, dof_count, dof_axis,
+                dof_joint, anc, tips, w_f, arch, xlo, xhi, w_lat, want_h):
+    """Σ_f w_f max(0, z_tip + arch − z_DIP)², its gradient and (if `want_h`) its
+    Gauss-Newton Hessian: a finger on its key keeps its DIP `arch` mm above its
+    fingertip (an arched finger). A flat or collapsed distal phalanx has the DIP as low as
+    the tip, or lower: beside the tip over the key next to it, which the key's travel then
+    takes the DIP into (and before the strike, into its own key ahead of the tip)."""
+    Q = q.shape[0]
+    T = theta_src.shape[0]
+    P, Rw, A, Loc = _pose(q, theta_src, theta_scale, parents, offsets, dof_start, dof_count,
+                          dof_axis)
+    f = 0.0
+    g = np.zeros(Q)
+    H = np.zeros((Q, Q)) if want_h else np.zeros((1, 1))
+    jz = np.zeros(Q)
+    for fi in range(tips.shape[0]):
+        tj = tips[fi]
+        dj = parents[tj]
+        for p in range(3):
+            # p 0: the arch (z_tip + arch − z_DIP); p 1, 2: the DIP and the distal middle
+            # across the key (x beyond xhi / below xlo)
+            if p == 0:
+                if w_f[fi] <= 0.0:
+                    continue
+                h = P[tj, 2] + arch - P[dj, 2]
+                w = w_f[fi]
+            else:
+                if w_lat <= 0.0 or xlo[fi] >= xhi[fi]:
+                    continue
+                x = P[dj, 0] if p == 1 else 0.5 * (P[dj, 0] + P[tj, 0])
+                sgn = 1.0 if x > xhi[fi] else -1.0
+                h = x - xhi[fi] if sgn > 0.0 else xlo[fi] - x
+                w = w_lat
+            if h <= 0.0:
+                continue
+            f += w * h * h
+            jz[:] = 0.0
+            for k in range(T):
+                jk = dof_joint[k]
+                dz = 0.0
+                if p == 0:
+                    # dh/dθ_k: the z-rate of the tip minus that of the DIP
+                    if anc[jk, tj]:
+                        dz += A[k, 0] * (P[tj, 1] - P[jk, 1]) - A[k, 1] * (P[tj, 0] - P[jk, 0])
+                    if anc[jk, dj]:
+                        dz -= A[k, 0] * (P[dj, 1] - P[jk, 1]) - A[k, 1] * (P[dj, 0] - P[jk, 0])
+                else:
+                    # the x-rate of the point (the DIP, or the mean of the DIP and the tip)
+                    for hh in range(2):
+                        jj = dj if hh == 0 else tj
+                        ww = 1.0 if p == 1 else 0.5
+                        if hh == 1 and p == 1:
+                            continue
+                        if anc[jk, jj]:
+                            dz += sgn * ww * (A[k, 1] * (P[jj, 2] - P[jk, 2])
+                                              - A[k, 2] * (P[jj, 1] - P[jk, 1]))
+                jz[theta_src[k]] += dz * theta_scale[k]
+            for i in range(Q):
+                g[i] += 2.0 * w * h * jz[i]
+            if want_h:
+                for i in range(Q):
+                    if jz[i] != 0.0:
+                        for j in range(Q):
+                            H[i, j] += 2.0 * w * jz[i] * jz[j]
+    return f, g, H
+
+
+@njit(cache=True)
+def _arch_objective(q, theta_src, theta_scale, parents, offsets, dof_start, dof_count,
+                    dof_axis, dof_joint, anc, tips, seg_mass, seg_com, strength, targets,
+                    w_tip, w_clear, clear_margin, bx0, bx1, by0, btop, wx0, wtop, q_prev,
+                    w_prev, relaxed, pscale, w_post, w_grav, w_seg, seg_margin, w_arch, arch, xlo, xhi,
+                    w_lat):
+    """The keyframe objective (`ik_objective`) plus the fingers' arch (`_arch_terms`)."""
+    f, g = ik_objective(q, theta_src, theta_scale, parents, offsets, dof_start, dof_count,
+                        dof_axis, dof_joint, anc, tips, seg_mass, seg_com, strength, targets,
+                        w_tip, w_clear, clear_margin, bx0, bx1, by0, btop, wx0, wtop, q_prev,
+                        w_prev, relaxed, pscale, w_post, w_grav, w_seg, seg_margin)
+    fa, ga, _ = _arch_terms(q, theta_src, theta_scale, parents, offsets, dof_start,
+                            dof_count, dof_axis, dof_joint, anc, tips, w_arch, arch, xlo, xhi, w_lat, False)
+    return f + fa, g + ga
+
+
+@njit(cache=True)
+def _arch_gauss_newton(q0, lo, hi, iters, theta_src, theta_scale, parents, offsets,
+                       dof_start, dof_count, dof_axis, dof_joint, anc, tips, seg_mass,
+                       seg_com, strength, targets, w_tip, w_clear, clear_margin, bx0, bx1,
+                       by0, btop, wx0, wtop, q_prev, w_prev, relaxed, pscale, w_post, w_grav,
+                       w_seg, seg_margin, w_arch, arch, xlo, xhi, w_lat):
+    """`ik_gauss_newton` (the same damped, bound-projected steps) on the keyframe
+    objective plus the fingers' arch."""
+    Q = q0.shape[0]
+    q = q0.copy()
+    for i in range(Q):
+        q[i] = min(max(q[i], lo[i]), hi[i])
+    f, g, H = _ik_terms(q, theta_src, theta_scale, parents, offsets, dof_start, dof_count,
+                        dof_axis, dof_joint, anc, tips, seg_mass, seg_com, strength, targets,
+                        w_tip, w_clear, clear_margin, bx0, bx1, by0, btop, wx0, wtop, q_prev,
+                        w_prev, relaxed, pscale, w_post, w_grav, True, w_seg, seg_margin)
+    fa, ga, Ha = _arch_terms(q, theta_src, theta_scale, parents, offsets, dof_start,
+                             dof_count, dof_axis, dof_joint, anc, tips, w_arch, arch, xlo, xhi,
+                             w_lat, True)
+    f, g, H = f + fa, g + ga, H + Ha
+    lam = 1e-3
+    for it in range(iters):
+        Hd = H.copy()
+        for i in range(Q):
+            Hd[i, i] += lam * (H[i, i] + 1e-6)
+        step = np.linalg.solve(Hd, -g)
+        qn = q + step
+        for i in range(Q):
+            qn[i] = min(max(qn[i], lo[i]), hi[i])
+        fn, gn, Hn = _ik_terms(qn, theta_src, theta_scale, parents, offsets, dof_start,
+                               dof_count, dof_axis, dof_joint, anc, tips, seg_mass, seg_com,
+                               strength, targets, w_tip, w_clear, clear_margin, bx0, bx1, by0,
+                               btop, wx0, wtop, q_prev, w_prev, relaxed, pscale, w_post,
+                               w_grav, True, w_seg, seg_margin)
+        fa, ga, Ha = _arch_terms(qn, theta_src, theta_scale, parents, offsets, dof_start,
+                                 dof_count, dof_axis, dof_joint, anc, tips, w_arch, arch, xlo, xhi,
+                             w_lat, True)
+        fn, gn, Hn = fn + fa, gn + ga, Hn + Ha
+        if fn < f:
+            small = f - fn < 1e-7 * (1.0 + f)
+            q, f, g, H = qn, fn, gn, Hn
+            lam = max(lam * 0.3, 1e-7)
+            if small:
+                break
+        else:
+            lam *= 10.0
+            if lam > 1e6:
+                break
+    return q, f
+
+
+def _solve_one(arm, kin, kf, st, surf, args, bounds, q_prev, wp, starts=None,
+               stiff_only=False):
     """One keyframe: Gauss-Newton warm start, L-BFGS-B polish, stiffer contact if needed.
-    With `starts`: only from each of these poses (soft, then stiff contact), the best."""
+    With `starts`: only from each of these poses (soft, then stiff contact; `stiff_only`:
+    the stiff contact alone), the best."""
     targets = np.zeros((5, 3))
     w_tip = np.zeros(5)
     w_clear = np.zeros(5)
@@ -706,6 +919,21 @@ def _solve_one(arm, kin, kf, st, surf, args, bounds, q_prev, wp, starts=None):
         else:
             w_clear[f] = st.w_clear
     lo, hi = (np.array(b) for b in zip(*bounds))
+    w_arch = np.zeros(5)
+    for f in range(1, 5):
+        if f in kf.strikes or (st.arch_holds and f in kf.holds):
+            w_arch[f] = st.w_arch
+    # a striking finger on a white key: its DIP and distal middle over its own key, not
+    # beside the tip over the next white key (the same height)
+    xlo = np.zeros(5)
+    xhi = np.zeros(5)
+    kb = standard_keyboard()
+    for f, s in kf.strikes.items():
+        k = kb[s.midi]
+        if f > 0 and not k.black and st.w_lat > 0.0:
+            xlo[f], xhi[f] = k.x0 + st.lat_margin_mm, k.x1 - st.lat_margin_mm
+    use_arch = bool(w_arch.any()) or bool((xhi > xlo).any())
+    arch_args = (w_arch, st.arch_mm, xlo, xhi, st.w_lat)
 
     def err_of(x):
         t_ = kin.tips_of(x)[0]
@@ -715,16 +943,22 @@ def _solve_one(arm, kin, kf, st, surf, args, bounds, q_prev, wp, starts=None):
         extra = (targets, w_tip_, w_clear, st.clear_margin_mm, *surf.args(), q_prev, wp,
                  arm.relaxed, arm.posture_scale, st.w_post, st.w_grav,
                  st.w_seg * (st.seg_stiff if stiff else 1.0), st.seg_margin_mm)
-        xg, _ = ik_gauss_newton(x0, lo, hi, st.gn_iters, *args, *extra)
+        if use_arch:
+            xg, _ = _arch_gauss_newton(x0, lo, hi, st.gn_iters, *args, *extra, *arch_args)
 
-        def fun(q):
-            return ik_objective(q, *args, *extra)
+            def fun(q):
+                return _arch_objective(q, *args, *extra, *arch_args)
+        else:
+            xg, _ = ik_gauss_newton(x0, lo, hi, st.gn_iters, *args, *extra)
+
+            def fun(q):
+                return ik_objective(q, *args, *extra)
         return minimize_lbfgsb(fun, xg, lo, hi, maxiter=st.maxiter, ftol=1e-9, gtol=1e-6)
 
     def from_start(x0, w_clear=w_clear, wp=wp):
         """Soft then stiff contact from x0: (q, tips, errs, iterations of the stiff solve)."""
-        res = solve(x0, w_tip, w_clear, wp)
-        res = solve(res.x, w_tip * 100.0, w_clear, wp, True)
+        res = solve(x0, w_tip, w_clear, wp) if not stiff_only else None
+        res = solve(x0 if res is None else res.x, w_tip * 100.0, w_clear, wp, True)
         return (res.x, *err_of(res.x), res.nit)
 
     if starts is not None:
