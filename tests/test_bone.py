@@ -618,3 +618,57 @@ def test_strike_seg_settings_keep_the_dip_above_the_keys():
 
     assert _strike_segments_below_tops(IKSettings(**STRIKE_SEG)) == 0
     assert _strike_segments_below_tops(IKSettings()) > 0
+
+
+def test_arch_terms_gradient():
+    """The striking fingers' arch and across-the-key terms (`_arch_terms`) have an exact
+    gradient."""
+    from pianocg_plugins.bone_solver.keyframes import _arch_terms
+
+    arm = build_arm("L")
+    kin = Kinematics(arm)
+    args = kin.objective_args()[:10]
+    rng = np.random.default_rng(1)
+    q = np.clip(arm.relaxed + rng.normal(0, 0.3, arm.n_q), arm.lo, arm.hi)
+    P = kin.fk(q[None])[0][0]
+    xd = P[arm.parents[arm.tips], 0]
+    xlo = np.array([0.0, xd[1] + 5, xd[2] - 50, xd[3] + 3, xd[4] - 3])  # DIPs outside
+    xhi = xlo + 3.0
+    w = np.array([0.0, 1.0, 1.0, 1.0, 1.0])
+
+    def F(x):
+        return _arch_terms(x, *args, w, 30.0, xlo, xhi, 2.0, False)[:2]
+
+    f, g = F(q)
+    assert f > 0.0
+    num = np.array([(F(q + 1e-6 * e)[0] - F(q - 1e-6 * e)[0]) / 2e-6 for e in np.eye(arm.n_q)])
+    np.testing.assert_allclose(g, num, rtol=1e-5, atol=1e-6 * np.abs(g).max())
+
+
+def test_strike_pose_at_risk_is_solved_again_arched_over_its_key():
+    """A left-hand middle finger striking C4 with the thumb on G4 (the opening of K.545's
+    left hand): the plain keyframe solve leaves the middle finger's DIP beside its key over
+    D4, low (`_strike_risk`: the key's travel takes it into D4); `_arch_fix` solves it
+    again with the DIP over its own key, the keystrokes still on their keys."""
+    from pianocg_plugins.bone_solver import keyframes as K
+
+    kb = standard_keyboard()
+    arm = build_arm("L")
+    kin = Kinematics(arm)
+
+    def solve(st):
+        strikes = [K.Strike(i, i, 1, f, m, 1.0, 1.1, 64, 0.5, kb[m].strike_point(), 0.5)
+                   for i, (f, m) in enumerate(((3, 60), (1, 67)))]
+        K.plan_releases(strikes)
+        frames, _ = K.group_keyframes(strikes, 1)
+        K.solve_keyframes(arm, kin, frames, st)
+        return frames[0]
+
+    plain = solve(K.IKSettings(fix_w_arch=0.0, fix_w_lat=0.0))
+    assert K._strike_risk(arm, kin, plain, plain.q, K.IKSettings())
+    kf = solve(K.IKSettings())
+    assert not K._strike_risk(arm, kin, kf, kf.q, K.IKSettings())
+    assert max(kf.error_mm.values()) <= K.IKSettings().fix_err_mm
+    P = kin.fk(kf.q[None])[0][0]
+    dip = P[arm.parents[arm.tips[2]]]
+    assert kb[60].x0 - 0.5 <= dip[0] <= kb[60].x1 + 0.5

@@ -26,6 +26,10 @@ the same chord shape earlier in the piece) with its strike points in CHORD_LAYOU
 white points a little closer together within their keys). A chord that still cannot
 be played is reported
 with its span against the hand's widest stretch between those fingers (`max_span`).
+Last, a pose that leaves a striking finger's DIP below its fingertip, or beside its white
+key low over the next one (`_strike_risk`: before the strike the DIP would lead the
+finger into its own key, or the key's travel take it into the neighbour), is solved again
+with that finger arched and its DIP over its own key (`_arch_fix`, `_arch_terms`).
 
 Loudness enters only through the target speed (`speed_from_velocity`), never here: a
 new dynamic moves the approach, not the contact points.
