@@ -309,7 +309,8 @@ class IKSettings:
 # music (the keyframes' CPU doubles: `_refine` runs 39 times instead of 11), its jerk ratio
 # 0.86-0.94, the performed take's tip error 1.99 mm, and the exercise's left-hand leap
 # faster than `test_exercise_motion_is_plausible` allows (2.78 m/s at the hand). So not
-# the default.
+# the default. (Session 5 instead solves again only the strike poses at risk, the
+# striking finger arched and its DIP over its own key: `_arch_fix`.)
 STRIKE_SEG = {"seg_margin_mm": 2.0, "seg_stiff": 100.0}
 
 
