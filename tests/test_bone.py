@@ -623,7 +623,7 @@ def test_strike_seg_settings_keep_the_dip_above_the_keys():
 def test_arch_terms_gradient():
     """The striking fingers' arch and across-the-key terms (`_arch_terms`) have an exact
     gradient."""
-    from pianocg_plugins.bone_solver.keyframes import _arch_terms
+    from pianocg_plugins.bone_solver.kinematics import _arch_terms
 
     arm = build_arm("L")
     kin = Kinematics(arm)

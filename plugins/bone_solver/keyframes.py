@@ -48,9 +48,7 @@ from workbench.model import Fingering, Score, standard_keyboard
 from workbench.model.keyboard import HIGHEST_MIDI, KEY_DIP_MM, LOWEST_MIDI
 
 from .anatomy import FINGERS, ArmModel
-from numba import njit
-
-from .kinematics import (Kinematics, _ik_terms, _pose, ik_gauss_newton, ik_objective,
+from .kinematics import (Kinematics, arch_objective, ik_gauss_newton, ik_objective,
                          surface_z)
 from .lbfgsb import minimize_lbfgsb
 
@@ -771,141 +769,6 @@ def _chord_search(arm, kin, kf, st, surf, args, q_prev, wp, q, tips, errs, templ
     return best[1], best[2], best[3], its
 
 
-@njit(cache=True)
-def _arch_terms(q, theta_src, theta_scale, parents, offsets, dof_start, dof_count, dof_axis,
-                dof_joint, anc, tips, w_f, arch, xlo, xhi, w_lat, want_h):
-    """Σ_f w_f max(0, z_tip + arch − z_DIP)², its gradient and (if `want_h`) its
-    Gauss-Newton Hessian: a finger on its key keeps its DIP `arch` mm above its
-    fingertip (an arched finger). A flat or collapsed distal phalanx has the DIP as low as
-    the tip, or lower: beside the tip over the key next to it, which the key's travel then
-    takes the DIP into (and before the strike, into its own key ahead of the tip)."""
-    Q = q.shape[0]
-    T = theta_src.shape[0]
-    P, Rw, A, Loc = _pose(q, theta_src, theta_scale, parents, offsets, dof_start, dof_count,
-                          dof_axis)
-    f = 0.0
-    g = np.zeros(Q)
-    H = np.zeros((Q, Q)) if want_h else np.zeros((1, 1))
-    jz = np.zeros(Q)
-    for fi in range(tips.shape[0]):
-        tj = tips[fi]
-        dj = parents[tj]
-        for p in range(3):
-            # p 0: the arch (z_tip + arch − z_DIP); p 1, 2: the DIP and the distal middle
-            # across the key (x beyond xhi / below xlo)
-            if p == 0:
-                if w_f[fi] <= 0.0:
-                    continue
-                h = P[tj, 2] + arch - P[dj, 2]
-                w = w_f[fi]
-            else:
-                if w_lat <= 0.0 or xlo[fi] >= xhi[fi]:
-                    continue
-                x = P[dj, 0] if p == 1 else 0.5 * (P[dj, 0] + P[tj, 0])
-                sgn = 1.0 if x > xhi[fi] else -1.0
-                h = x - xhi[fi] if sgn > 0.0 else xlo[fi] - x
-                w = w_lat
-            if h <= 0.0:
-                continue
-            f += w * h * h
-            jz[:] = 0.0
-            for k in range(T):
-                jk = dof_joint[k]
-                dz = 0.0
-                if p == 0:
-                    # dh/dθ_k: the z-rate of the tip minus that of the DIP
-                    if anc[jk, tj]:
-                        dz += A[k, 0] * (P[tj, 1] - P[jk, 1]) - A[k, 1] * (P[tj, 0] - P[jk, 0])
-                    if anc[jk, dj]:
-                        dz -= A[k, 0] * (P[dj, 1] - P[jk, 1]) - A[k, 1] * (P[dj, 0] - P[jk, 0])
-                else:
-                    # the x-rate of the point (the DIP, or the mean of the DIP and the tip)
-                    for hh in range(2):
-                        jj = dj if hh == 0 else tj
-                        ww = 1.0 if p == 1 else 0.5
-                        if hh == 1 and p == 1:
-                            continue
-                        if anc[jk, jj]:
-                            dz += sgn * ww * (A[k, 1] * (P[jj, 2] - P[jk, 2])
-                                              - A[k, 2] * (P[jj, 1] - P[jk, 1]))
-                jz[theta_src[k]] += dz * theta_scale[k]
-            for i in range(Q):
-                g[i] += 2.0 * w * h * jz[i]
-            if want_h:
-                for i in range(Q):
-                    if jz[i] != 0.0:
-                        for j in range(Q):
-                            H[i, j] += 2.0 * w * jz[i] * jz[j]
-    return f, g, H
-
-
-@njit(cache=True)
-def _arch_objective(q, theta_src, theta_scale, parents, offsets, dof_start, dof_count,
-                    dof_axis, dof_joint, anc, tips, seg_mass, seg_com, strength, targets,
-                    w_tip, w_clear, clear_margin, bx0, bx1, by0, btop, wx0, wtop, q_prev,
-                    w_prev, relaxed, pscale, w_post, w_grav, w_seg, seg_margin, w_arch, arch, xlo, xhi,
-                    w_lat):
-    """The keyframe objective (`ik_objective`) plus the fingers' arch (`_arch_terms`)."""
-    f, g = ik_objective(q, theta_src, theta_scale, parents, offsets, dof_start, dof_count,
-                        dof_axis, dof_joint, anc, tips, seg_mass, seg_com, strength, targets,
-                        w_tip, w_clear, clear_margin, bx0, bx1, by0, btop, wx0, wtop, q_prev,
-                        w_prev, relaxed, pscale, w_post, w_grav, w_seg, seg_margin)
-    fa, ga, _ = _arch_terms(q, theta_src, theta_scale, parents, offsets, dof_start,
-                            dof_count, dof_axis, dof_joint, anc, tips, w_arch, arch, xlo, xhi, w_lat, False)
-    return f + fa, g + ga
-
-
-@njit(cache=True)
-def _arch_gauss_newton(q0, lo, hi, iters, theta_src, theta_scale, parents, offsets,
-                       dof_start, dof_count, dof_axis, dof_joint, anc, tips, seg_mass,
-                       seg_com, strength, targets, w_tip, w_clear, clear_margin, bx0, bx1,
-                       by0, btop, wx0, wtop, q_prev, w_prev, relaxed, pscale, w_post, w_grav,
-                       w_seg, seg_margin, w_arch, arch, xlo, xhi, w_lat):
-    """`ik_gauss_newton` (the same damped, bound-projected steps) on the keyframe
-    objective plus the fingers' arch."""
-    Q = q0.shape[0]
-    q = q0.copy()
-    for i in range(Q):
-        q[i] = min(max(q[i], lo[i]), hi[i])
-    f, g, H = _ik_terms(q, theta_src, theta_scale, parents, offsets, dof_start, dof_count,
-                        dof_axis, dof_joint, anc, tips, seg_mass, seg_com, strength, targets,
-                        w_tip, w_clear, clear_margin, bx0, bx1, by0, btop, wx0, wtop, q_prev,
-                        w_prev, relaxed, pscale, w_post, w_grav, True, w_seg, seg_margin)
-    fa, ga, Ha = _arch_terms(q, theta_src, theta_scale, parents, offsets, dof_start,
-                             dof_count, dof_axis, dof_joint, anc, tips, w_arch, arch, xlo, xhi,
-                             w_lat, True)
-    f, g, H = f + fa, g + ga, H + Ha
-    lam = 1e-3
-    for it in range(iters):
-        Hd = H.copy()
-        for i in range(Q):
-            Hd[i, i] += lam * (H[i, i] + 1e-6)
-        step = np.linalg.solve(Hd, -g)
-        qn = q + step
-        for i in range(Q):
-            qn[i] = min(max(qn[i], lo[i]), hi[i])
-        fn, gn, Hn = _ik_terms(qn, theta_src, theta_scale, parents, offsets, dof_start,
-                               dof_count, dof_axis, dof_joint, anc, tips, seg_mass, seg_com,
-                               strength, targets, w_tip, w_clear, clear_margin, bx0, bx1, by0,
-                               btop, wx0, wtop, q_prev, w_prev, relaxed, pscale, w_post,
-                               w_grav, True, w_seg, seg_margin)
-        fa, ga, Ha = _arch_terms(qn, theta_src, theta_scale, parents, offsets, dof_start,
-                                 dof_count, dof_axis, dof_joint, anc, tips, w_arch, arch, xlo, xhi,
-                             w_lat, True)
-        fn, gn, Hn = fn + fa, gn + ga, Hn + Ha
-        if fn < f:
-            small = f - fn < 1e-7 * (1.0 + f)
-            q, f, g, H = qn, fn, gn, Hn
-            lam = max(lam * 0.3, 1e-7)
-            if small:
-                break
-        else:
-            lam *= 10.0
-            if lam > 1e6:
-                break
-    return q, f
-
-
 def _solve_one(arm, kin, kf, st, surf, args, bounds, q_prev, wp, starts=None,
                stiff_only=False):
     """One keyframe: Gauss-Newton warm start, L-BFGS-B polish, stiffer contact if needed.
@@ -948,16 +811,12 @@ def _solve_one(arm, kin, kf, st, surf, args, bounds, q_prev, wp, starts=None,
         extra = (targets, w_tip_, w_clear, st.clear_margin_mm, *surf.args(), q_prev, wp,
                  arm.relaxed, arm.posture_scale, st.w_post, st.w_grav,
                  st.w_seg * (st.seg_stiff if stiff else 1.0), st.seg_margin_mm)
-        if use_arch:
-            xg, _ = _arch_gauss_newton(x0, lo, hi, st.gn_iters, *args, *extra, *arch_args)
+        xg, _ = ik_gauss_newton(x0, lo, hi, st.gn_iters, *args, *extra, *arch_args)
 
-            def fun(q):
-                return _arch_objective(q, *args, *extra, *arch_args)
-        else:
-            xg, _ = ik_gauss_newton(x0, lo, hi, st.gn_iters, *args, *extra)
-
-            def fun(q):
-                return ik_objective(q, *args, *extra)
+        def fun(q):
+            if use_arch:
+                return arch_objective(q, *args, *extra, *arch_args)
+            return ik_objective(q, *args, *extra)
         return minimize_lbfgsb(fun, xg, lo, hi, maxiter=st.maxiter, ftol=1e-9, gtol=1e-6)
 
     def from_start(x0, w_clear=w_clear, wp=wp):

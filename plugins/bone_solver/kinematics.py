@@ -420,13 +420,101 @@ def ik_objective(q, theta_src, theta_scale, parents, offsets, dof_start, dof_cou
     return f, g
 
 
+@njit(cache=True)
+def _arch_terms(q, theta_src, theta_scale, parents, offsets, dof_start, dof_count, dof_axis,
+                dof_joint, anc, tips, w_f, arch, xlo, xhi, w_lat, want_h):
+    """Σ_f w_f max(0, z_tip + arch − z_DIP)², its gradient and (if `want_h`) its
+    Gauss-Newton Hessian: a finger on its key keeps its DIP `arch` mm above its
+    fingertip (an arched finger). A flat or collapsed distal phalanx has the DIP as low as
+    the tip, or lower: beside the tip over the key next to it, which the key's travel then
+    takes the DIP into (and before the strike, into its own key ahead of the tip)."""
+    Q = q.shape[0]
+    T = theta_src.shape[0]
+    P, Rw, A, Loc = _pose(q, theta_src, theta_scale, parents, offsets, dof_start, dof_count,
+                          dof_axis)
+    f = 0.0
+    g = np.zeros(Q)
+    H = np.zeros((Q, Q)) if want_h else np.zeros((1, 1))
+    jz = np.zeros(Q)
+    for fi in range(tips.shape[0]):
+        tj = tips[fi]
+        dj = parents[tj]
+        for p in range(3):
+            # p 0: the arch (z_tip + arch − z_DIP); p 1, 2: the DIP and the distal middle
+            # across the key (x beyond xhi / below xlo)
+            if p == 0:
+                if w_f[fi] <= 0.0:
+                    continue
+                h = P[tj, 2] + arch - P[dj, 2]
+                w = w_f[fi]
+            else:
+                if w_lat <= 0.0 or xlo[fi] >= xhi[fi]:
+                    continue
+                x = P[dj, 0] if p == 1 else 0.5 * (P[dj, 0] + P[tj, 0])
+                sgn = 1.0 if x > xhi[fi] else -1.0
+                h = x - xhi[fi] if sgn > 0.0 else xlo[fi] - x
+                w = w_lat
+            if h <= 0.0:
+                continue
+            f += w * h * h
+            jz[:] = 0.0
+            for k in range(T):
+                jk = dof_joint[k]
+                dz = 0.0
+                if p == 0:
+                    # dh/dθ_k: the z-rate of the tip minus that of the DIP
+                    if anc[jk, tj]:
+                        dz += A[k, 0] * (P[tj, 1] - P[jk, 1]) - A[k, 1] * (P[tj, 0] - P[jk, 0])
+                    if anc[jk, dj]:
+                        dz -= A[k, 0] * (P[dj, 1] - P[jk, 1]) - A[k, 1] * (P[dj, 0] - P[jk, 0])
+                else:
+                    # the x-rate of the point (the DIP, or the mean of the DIP and the tip)
+                    for hh in range(2):
+                        jj = dj if hh == 0 else tj
+                        ww = 1.0 if p == 1 else 0.5
+                        if hh == 1 and p == 1:
+                            continue
+                        if anc[jk, jj]:
+                            dz += sgn * ww * (A[k, 1] * (P[jj, 2] - P[jk, 2])
+                                              - A[k, 2] * (P[jj, 1] - P[jk, 1]))
+                jz[theta_src[k]] += dz * theta_scale[k]
+            for i in range(Q):
+                g[i] += 2.0 * w * h * jz[i]
+            if want_h:
+                for i in range(Q):
+                    if jz[i] != 0.0:
+                        for j in range(Q):
+                            H[i, j] += 2.0 * w * jz[i] * jz[j]
+    return f, g, H
+
+
+@njit(cache=True)
+def arch_objective(q, theta_src, theta_scale, parents, offsets, dof_start, dof_count,
+                   dof_axis, dof_joint, anc, tips, seg_mass, seg_com, strength, targets,
+                   w_tip, w_clear, clear_margin, bx0, bx1, by0, btop, wx0, wtop, q_prev,
+                   w_prev, relaxed, pscale, w_post, w_grav, w_seg, seg_margin, w_arch, arch,
+                   xlo, xhi, w_lat):
+    """The keyframe objective (`ik_objective`) plus the fingers' arch (`_arch_terms`)."""
+    f, g = ik_objective(q, theta_src, theta_scale, parents, offsets, dof_start, dof_count,
+                        dof_axis, dof_joint, anc, tips, seg_mass, seg_com, strength, targets,
+                        w_tip, w_clear, clear_margin, bx0, bx1, by0, btop, wx0, wtop, q_prev,
+                        w_prev, relaxed, pscale, w_post, w_grav, w_seg, seg_margin)
+    fa, ga, _ = _arch_terms(q, theta_src, theta_scale, parents, offsets, dof_start,
+                            dof_count, dof_axis, dof_joint, anc, tips, w_arch, arch, xlo, xhi,
+                            w_lat, False)
+    return f + fa, g + ga
+
+
 @njit(cache=True, nogil=True)
 def ik_gauss_newton(q0, lo, hi, iters, theta_src, theta_scale, parents, offsets, dof_start,
                     dof_count, dof_axis, dof_joint, anc, tips, seg_mass, seg_com, strength,
                     targets, w_tip, w_clear, clear_margin, bx0, bx1, by0, btop, wx0, wtop,
-                    q_prev, w_prev, relaxed, pscale, w_post, w_grav, w_seg=0.0, seg_margin=0.0):
-    """Damped, bound-projected Gauss-Newton on the keyframe objective: a fast warm start
-    that L-BFGS-B then polishes (few iterations instead of hundreds)."""
+                    q_prev, w_prev, relaxed, pscale, w_post, w_grav, w_seg, seg_margin, w_arch,
+                    arch, xlo, xhi, w_lat):
+    """Damped, bound-projected Gauss-Newton on the keyframe objective (with the fingers'
+    arch, `_arch_terms`, where its weights are not 0): a fast warm start that L-BFGS-B
+    then polishes (few iterations instead of hundreds)."""
+    use_arch = w_lat > 0.0 and np.any(xhi > xlo) or np.any(w_arch > 0.0)
     Q = q0.shape[0]
     q = q0.copy()
     for i in range(Q):
@@ -435,6 +523,11 @@ def ik_gauss_newton(q0, lo, hi, iters, theta_src, theta_scale, parents, offsets,
                         dof_axis, dof_joint, anc, tips, seg_mass, seg_com, strength, targets,
                         w_tip, w_clear, clear_margin, bx0, bx1, by0, btop, wx0, wtop, q_prev,
                         w_prev, relaxed, pscale, w_post, w_grav, True, w_seg, seg_margin)
+    if use_arch:
+        fa, ga, Ha = _arch_terms(q, theta_src, theta_scale, parents, offsets, dof_start,
+                                 dof_count, dof_axis, dof_joint, anc, tips, w_arch, arch, xlo,
+                                 xhi, w_lat, True)
+        f, g, H = f + fa, g + ga, H + Ha
     lam = 1e-3
     for it in range(iters):
         Hd = H.copy()
@@ -449,6 +542,11 @@ def ik_gauss_newton(q0, lo, hi, iters, theta_src, theta_scale, parents, offsets,
                                strength, targets, w_tip, w_clear, clear_margin, bx0, bx1, by0,
                                btop, wx0, wtop, q_prev, w_prev, relaxed, pscale, w_post,
                                w_grav, True, w_seg, seg_margin)
+        if use_arch:
+            fa, ga, Ha = _arch_terms(qn, theta_src, theta_scale, parents, offsets, dof_start,
+                                     dof_count, dof_axis, dof_joint, anc, tips, w_arch, arch,
+                                     xlo, xhi, w_lat, True)
+            fn, gn, Hn = fn + fa, gn + ga, Hn + Ha
         if fn < f:
             small = f - fn < 1e-7 * (1.0 + f)
             q, f, g, H = qn, fn, gn, Hn
