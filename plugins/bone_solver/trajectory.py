@@ -130,9 +130,9 @@ SMOOTH_HOLD_W = 1.0e4     # ... held to the IK there with this weight
 SMOOTH_HOLD_N = 6         # ... over this many samples either side
 SMOOTH_NUDGE_TOL_MM = 0.7  # ... and last, a finger point still deeper than this in a key ...
 SMOOTH_NUDGE_MARGIN_MM = 0.5  # ... is lifted this far out by that finger's joints (`_nudge_out`) ...
-SMOOTH_NUDGE_RAD = 0.15   # ... at most this much a joint ...
+SMOOTH_NUDGE_RAD = 0.5    # ... at most this much a joint a round (a joint at its limit left out) ...
 SMOOTH_NUDGE_S = 0.05     # ... in a C2 bump with ramps this long ...
-SMOOTH_NUDGE_ROUNDS = 3   # ... checked again this many times
+SMOOTH_NUDGE_ROUNDS = 6   # ... checked again this many times (the little finger's fast leaps need them)
 SMOOTH_NUDGE_HELD = 1.0   # ... for a finger on its key, allowed away from strikes this much (0: only as it leaves the key)
 SMOOTH_NUDGE_FD = 1e-3    # ... (the finite-difference step of its depth gradient, rad)
 REPAIR_ROUNDS = 3        # verify and repair (after the smoothing): rounds ...
@@ -1972,7 +1972,10 @@ def _nudge_out(traj: HandTrajectory, t, out, ik, qb, P, points, rep: "_Repair",
     branch changes the smoothing exists to remove (blending onto the IK there raised the
     jerk past the linear baseline's). A millimetre of smoothing at a black key's front
     face, the relax pull on a free finger or the little finger's heavy smoothing across a
-    fast lift is undone this way. Not at the hand's strikes for a finger on or about to
+    fast lift is undone this way (a joint at its limit is left out of the step — the
+    motion is clamped there, so a step along it would do nothing — and no joint is
+    stepped past its range: the little finger's leap over a black key, its spread at
+    the limit, is lifted by its flexions). Not at the hand's strikes for a finger on or about to
     strike its key (ramped in over SMOOTH_NUDGE_S after REPAIR_STRIKE_S); the wrist is
     left alone (it carries the other fingers). SMOOTH_NUDGE_ROUNDS rounds, each checking
     again."""
@@ -2038,11 +2041,16 @@ def _nudge_out(traj: HandTrajectory, t, out, ik, qb, P, points, rep: "_Repair",
                 Pq = traj.kin.points(Q)
                 dq = rep._deepest(points(Pq, f), np.ascontiguousarray(np.repeat(own, len(Q), 0)))
                 g = (dq[1:] - dq[0]) / SMOOTH_NUDGE_FD
+                # a joint at its limit cannot move past it (the motion is clamped there):
+                # the step uses the others
+                qc = q0[ik[cols]]
+                up, dn = arm.hi[ik[cols]] - qc, qc - arm.lo[ik[cols]]
+                g = np.where(((g < 0) & (up < 1e-6)) | ((g > 0) & (dn < 1e-6)), 0.0, g)
                 gg = float(g @ g)
                 if gg < 1e-6:
                     continue
                 step = np.clip(-(dq[0] + SMOOTH_NUDGE_MARGIN_MM) * g / gg,
-                               -SMOOTH_NUDGE_RAD, SMOOTH_NUDGE_RAD)
+                               np.maximum(-SMOOTH_NUDGE_RAD, -dn), np.minimum(SMOOTH_NUDGE_RAD, up))
                 m = np.zeros(n)
                 m[a:min(b + 2, n)] = 1.0        # (a midpoint run: both its samples)
                 bump = np.convolve(maximum_filter1d(m, 2 * pad + 1, mode="nearest"), kern,
