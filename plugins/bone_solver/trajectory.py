@@ -1819,6 +1819,14 @@ def _strike_distance(traj: HandTrajectory, t: np.ndarray) -> np.ndarray:
     return np.minimum(near, np.abs(t - ts[i - 1])) if len(ts) > 1 else near
 
 
+def _clamp_base(traj: HandTrajectory, qb: np.ndarray, col: np.ndarray) -> np.ndarray:
+    """The base qb (n, Q) with the joints outside the IK (col < 0) clamped to their ranges
+    (in place; returned)."""
+    o = col < 0
+    qb[:, o] = np.clip(qb[:, o], traj.arm.lo[o], traj.arm.hi[o])
+    return qb
+
+
 def _soft_mask(m: np.ndarray, n: int) -> np.ndarray:
     """A boolean mask eroded by n samples and ramped smoothly (two box filters of n) back
     up: 0 wherever m is False, 1 well inside its True runs, no step between."""
@@ -1844,9 +1852,13 @@ def smooth_hand(traj: HandTrajectory, t_end: float, rate: float = SMOOTH_RATE_HZ
     t = np.arange(t0, t_end, 1.0 / rate)
     traj.boost = None
     q = traj.q_ik(t)
-    qb = traj.base(t)
     col, _ = traj._hand_ik_setup()
     ik = np.flatnonzero(col >= 0)
+    # the joints the IK leaves to the base (shoulder to forearm) clamped to their ranges as
+    # `q` clamps them: the checks below then see the motion `q` gives (the base's forearm
+    # now and then turns past its range, and the fingers checked there were not the
+    # fingers played)
+    qb = _clamp_base(traj, traj.base(t), col)
     dev = q[:, ik] - qb[:, ik]
     c = np.stack([_key_window(traj, f, t) for f in range(5)], axis=1)
     lam = SMOOTH_LAMBDA * (rate / 240.0) ** 6
@@ -2095,7 +2107,7 @@ class _Repair:
         self.guard = np.repeat(g[:, None], 5, axis=1)
         self.h = t[1] - t[0] if n > 1 else 1.0 / SMOOTH_RATE_HZ
         self.tm = t[:-1] + 0.5 * self.h
-        self.qbm = traj.base(self.tm)
+        self.qbm = _clamp_base(traj, traj.base(self.tm), traj._hand_ik_setup()[0])
         self.own_m = [np.ascontiguousarray(np.stack(
             [traj.engaged(f, self.tm), np.full(n - 1, -1)], axis=1).astype(np.int64))
             for f in range(5)]
