@@ -618,3 +618,41 @@ def test_strike_seg_settings_keep_the_dip_above_the_keys():
 
     assert _strike_segments_below_tops(IKSettings(**STRIKE_SEG)) == 0
     assert _strike_segments_below_tops(IKSettings()) > 0
+
+
+def test_nudge_step_leaves_out_a_joint_at_its_limit():
+    """The nudge's step (`_nudge_step`) does not push a joint past its range: a joint at
+    its limit whose depth gradient asks for more (the little finger's spread at its limit
+    in a leap over a black key) is left out and the others lift the point — before, the
+    whole step went into the clamped joint and the finger stayed in the key."""
+    from pianocg_plugins.bone_solver import trajectory as tr
+    g = np.array([-30.0, 10.0, -2.0])            # mm of depth per rad of each joint
+    lo, hi = np.array([-0.6, -0.8, 0.0]), np.array([0.175, 1.6, 1.7])
+    q = np.array([0.175, 0.5, 0.8])              # the first joint at its upper limit
+    step = tr._nudge_step(g, 2.0, q, lo, hi)
+    assert step[0] == 0.0
+    assert step[1] < 0.0 and step[2] > 0.0       # the others lift (depth falls)
+    assert np.all(q + step <= hi + 1e-12) and np.all(q + step >= lo - 1e-12)
+    lin = 2.0 + g @ step
+    assert lin < 2.0 - 0.1                       # the point comes up
+    free = tr._nudge_step(g, 2.0, np.array([0.0, 0.5, 0.8]), lo, hi)
+    assert free[0] > 0.0                         # away from the limit it takes its share
+    assert tr._nudge_step(np.array([-30.0, 0.0, 0.0]), 2.0, q, lo, hi) is None
+
+
+def test_smoothing_checks_the_motion_that_is_played(exercise):
+    """`smooth_hand` checks (and repairs) the base with the joints outside the IK clamped
+    to their ranges (`_clamp_base`) — exactly the motion `q` gives."""
+    from pianocg_plugins.bone_solver import trajectory as tr
+    anim, _ = exercise
+    for hs in anim.hands.values():
+        traj = hs.traj
+        if traj is None or traj.smooth is None:
+            continue
+        sp, col = traj.smooth
+        t = anim.times[::7]
+        ik = col >= 0
+        qb = tr._clamp_base(traj, traj.base(t), col)
+        want = qb.copy()
+        want[:, ik] = np.clip(qb[:, ik] + sp(t), traj.arm.lo[ik], traj.arm.hi[ik])
+        assert np.allclose(traj.q(t), want, atol=1e-12)

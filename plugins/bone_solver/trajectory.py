@@ -2052,17 +2052,10 @@ def _nudge_out(traj: HandTrajectory, t, out, ik, qb, P, points, rep: "_Repair",
                 Q[np.arange(1, len(cols) + 1), ik[cols]] += SMOOTH_NUDGE_FD
                 Pq = traj.kin.points(Q)
                 dq = rep._deepest(points(Pq, f), np.ascontiguousarray(np.repeat(own, len(Q), 0)))
-                g = (dq[1:] - dq[0]) / SMOOTH_NUDGE_FD
-                # a joint at its limit cannot move past it (the motion is clamped there):
-                # the step uses the others
-                qc = q0[ik[cols]]
-                up, dn = arm.hi[ik[cols]] - qc, qc - arm.lo[ik[cols]]
-                g = np.where(((g < 0) & (up < 1e-6)) | ((g > 0) & (dn < 1e-6)), 0.0, g)
-                gg = float(g @ g)
-                if gg < 1e-6:
+                step = _nudge_step((dq[1:] - dq[0]) / SMOOTH_NUDGE_FD, float(dq[0]),
+                                   q0[ik[cols]], arm.lo[ik[cols]], arm.hi[ik[cols]])
+                if step is None:
                     continue
-                step = np.clip(-(dq[0] + SMOOTH_NUDGE_MARGIN_MM) * g / gg,
-                               np.maximum(-SMOOTH_NUDGE_RAD, -dn), np.minimum(SMOOTH_NUDGE_RAD, up))
                 m = np.zeros(n)
                 m[a:min(b + 2, n)] = 1.0        # (a midpoint run: both its samples)
                 bump = np.convolve(maximum_filter1d(m, 2 * pad + 1, mode="nearest"), kern,
@@ -2075,6 +2068,22 @@ def _nudge_out(traj: HandTrajectory, t, out, ik, qb, P, points, rep: "_Repair",
         qs = qb[r]
         qs[:, ik] = np.clip(qs[:, ik] + out[r], arm.lo[ik], arm.hi[ik])
         P[r] = traj.kin.points(qs)
+
+
+def _nudge_step(g: np.ndarray, depth: float, q: np.ndarray, lo: np.ndarray,
+                hi: np.ndarray) -> np.ndarray | None:
+    """The nudge's joint step: the minimal-norm change that, linearised (depth gradient g,
+    mm/rad, of the joints q), puts a point `depth` mm inside a key SMOOTH_NUDGE_MARGIN_MM
+    out — at most SMOOTH_NUDGE_RAD a joint and never past a joint's range [lo, hi]; a
+    joint at its limit (the motion is clamped there: a step along it does nothing) is
+    left out and the others take the step. None: no joint can lift the point."""
+    up, dn = hi - q, q - lo
+    g = np.where(((g < 0) & (up < 1e-6)) | ((g > 0) & (dn < 1e-6)), 0.0, g)
+    gg = float(g @ g)
+    if gg < 1e-6:
+        return None
+    return np.clip(-(depth + SMOOTH_NUDGE_MARGIN_MM) * g / gg,
+                   np.maximum(-SMOOTH_NUDGE_RAD, -dn), np.minimum(SMOOTH_NUDGE_RAD, up))
 
 
 class _Repair:
