@@ -63,8 +63,10 @@ the hand (wrist and fingers) through whole-hand inverse kinematics, over a C2 ar
    never at a strike) with a margin (black keys grown, tops raised), the IK solved again
    over the window and smoothed again. Last (`_nudge_out`), a point still inside a key
    (at a grid sample or between two) is lifted out by its finger's joints in a C2 bump:
-   the smallest (linearised) change that clears it — not a pull onto the per-sample IK,
-   whose kinks the smoothing removed.
+   the smallest (linearised) change that clears it, a joint at its limit left out and
+   none stepped past its range (`_nudge_step`) — not a pull onto the per-sample IK,
+   whose kinks the smoothing removed. All these checks see the motion `q` plays: the
+   base's joints outside the IK clamped to their ranges (`_clamp_base`).
    The per-sample IK now and then changes branch or meets a limit: without this, a kink
    (a large jerk) in the joints and a jump in the markers.
 
