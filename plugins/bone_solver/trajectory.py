@@ -63,8 +63,10 @@ the hand (wrist and fingers) through whole-hand inverse kinematics, over a C2 ar
    never at a strike) with a margin (black keys grown, tops raised), the IK solved again
    over the window and smoothed again. Last (`_nudge_out`), a point still inside a key
    (at a grid sample or between two) is lifted out by its finger's joints in a C2 bump:
-   the smallest (linearised) change that clears it — not a pull onto the per-sample IK,
-   whose kinks the smoothing removed.
+   the smallest (linearised) change that clears it, a joint at its limit left out and
+   none stepped past its range (`_nudge_step`) — not a pull onto the per-sample IK,
+   whose kinks the smoothing removed. All these checks see the motion `q` plays: the
+   base's joints outside the IK clamped to their ranges (`_clamp_base`).
    The per-sample IK now and then changes branch or meets a limit: without this, a kink
    (a large jerk) in the joints and a jump in the markers.
 
@@ -130,9 +132,9 @@ SMOOTH_HOLD_W = 1.0e4     # ... held to the IK there with this weight
 SMOOTH_HOLD_N = 6         # ... over this many samples either side
 SMOOTH_NUDGE_TOL_MM = 0.7  # ... and last, a finger point still deeper than this in a key ...
 SMOOTH_NUDGE_MARGIN_MM = 0.5  # ... is lifted this far out by that finger's joints (`_nudge_out`) ...
-SMOOTH_NUDGE_RAD = 0.15   # ... at most this much a joint ...
+SMOOTH_NUDGE_RAD = 0.5    # ... at most this much a joint a round (a joint at its limit left out) ...
 SMOOTH_NUDGE_S = 0.05     # ... in a C2 bump with ramps this long ...
-SMOOTH_NUDGE_ROUNDS = 3   # ... checked again this many times
+SMOOTH_NUDGE_ROUNDS = 6   # ... checked again this many times (the little finger's fast leaps need them)
 SMOOTH_NUDGE_HELD = 1.0   # ... for a finger on its key, allowed away from strikes this much (0: only as it leaves the key)
 SMOOTH_NUDGE_FD = 1e-3    # ... (the finite-difference step of its depth gradient, rad)
 REPAIR_ROUNDS = 3        # verify and repair (after the smoothing): rounds ...
@@ -1819,6 +1821,14 @@ def _strike_distance(traj: HandTrajectory, t: np.ndarray) -> np.ndarray:
     return np.minimum(near, np.abs(t - ts[i - 1])) if len(ts) > 1 else near
 
 
+def _clamp_base(traj: HandTrajectory, qb: np.ndarray, col: np.ndarray) -> np.ndarray:
+    """The base qb (n, Q) with the joints outside the IK (col < 0) clamped to their ranges
+    (in place; returned)."""
+    o = col < 0
+    qb[:, o] = np.clip(qb[:, o], traj.arm.lo[o], traj.arm.hi[o])
+    return qb
+
+
 def _soft_mask(m: np.ndarray, n: int) -> np.ndarray:
     """A boolean mask eroded by n samples and ramped smoothly (two box filters of n) back
     up: 0 wherever m is False, 1 well inside its True runs, no step between."""
@@ -1844,9 +1854,13 @@ def smooth_hand(traj: HandTrajectory, t_end: float, rate: float = SMOOTH_RATE_HZ
     t = np.arange(t0, t_end, 1.0 / rate)
     traj.boost = None
     q = traj.q_ik(t)
-    qb = traj.base(t)
     col, _ = traj._hand_ik_setup()
     ik = np.flatnonzero(col >= 0)
+    # the joints the IK leaves to the base (shoulder to forearm) clamped to their ranges as
+    # `q` clamps them: the checks below then see the motion `q` gives (the base's forearm
+    # now and then turns past its range, and the fingers checked there were not the
+    # fingers played)
+    qb = _clamp_base(traj, traj.base(t), col)
     dev = q[:, ik] - qb[:, ik]
     c = np.stack([_key_window(traj, f, t) for f in range(5)], axis=1)
     lam = SMOOTH_LAMBDA * (rate / 240.0) ** 6
@@ -1972,7 +1986,10 @@ def _nudge_out(traj: HandTrajectory, t, out, ik, qb, P, points, rep: "_Repair",
     branch changes the smoothing exists to remove (blending onto the IK there raised the
     jerk past the linear baseline's). A millimetre of smoothing at a black key's front
     face, the relax pull on a free finger or the little finger's heavy smoothing across a
-    fast lift is undone this way. Not at the hand's strikes for a finger on or about to
+    fast lift is undone this way (a joint at its limit is left out of the step — the
+    motion is clamped there, so a step along it would do nothing — and no joint is
+    stepped past its range: the little finger's leap over a black key, its spread at
+    the limit, is lifted by its flexions). Not at the hand's strikes for a finger on or about to
     strike its key (ramped in over SMOOTH_NUDGE_S after REPAIR_STRIKE_S); the wrist is
     left alone (it carries the other fingers). SMOOTH_NUDGE_ROUNDS rounds, each checking
     again."""
@@ -2037,12 +2054,10 @@ def _nudge_out(traj: HandTrajectory, t, out, ik, qb, P, points, rep: "_Repair",
                 Q[np.arange(1, len(cols) + 1), ik[cols]] += SMOOTH_NUDGE_FD
                 Pq = traj.kin.points(Q)
                 dq = rep._deepest(points(Pq, f), np.ascontiguousarray(np.repeat(own, len(Q), 0)))
-                g = (dq[1:] - dq[0]) / SMOOTH_NUDGE_FD
-                gg = float(g @ g)
-                if gg < 1e-6:
+                step = _nudge_step((dq[1:] - dq[0]) / SMOOTH_NUDGE_FD, float(dq[0]),
+                                   q0[ik[cols]], arm.lo[ik[cols]], arm.hi[ik[cols]])
+                if step is None:
                     continue
-                step = np.clip(-(dq[0] + SMOOTH_NUDGE_MARGIN_MM) * g / gg,
-                               -SMOOTH_NUDGE_RAD, SMOOTH_NUDGE_RAD)
                 m = np.zeros(n)
                 m[a:min(b + 2, n)] = 1.0        # (a midpoint run: both its samples)
                 bump = np.convolve(maximum_filter1d(m, 2 * pad + 1, mode="nearest"), kern,
@@ -2055,6 +2070,22 @@ def _nudge_out(traj: HandTrajectory, t, out, ik, qb, P, points, rep: "_Repair",
         qs = qb[r]
         qs[:, ik] = np.clip(qs[:, ik] + out[r], arm.lo[ik], arm.hi[ik])
         P[r] = traj.kin.points(qs)
+
+
+def _nudge_step(g: np.ndarray, depth: float, q: np.ndarray, lo: np.ndarray,
+                hi: np.ndarray) -> np.ndarray | None:
+    """The nudge's joint step: the minimal-norm change that, linearised (depth gradient g,
+    mm/rad, of the joints q), puts a point `depth` mm inside a key SMOOTH_NUDGE_MARGIN_MM
+    out — at most SMOOTH_NUDGE_RAD a joint and never past a joint's range [lo, hi]; a
+    joint at its limit (the motion is clamped there: a step along it does nothing) is
+    left out and the others take the step. None: no joint can lift the point."""
+    up, dn = hi - q, q - lo
+    g = np.where(((g < 0) & (up < 1e-6)) | ((g > 0) & (dn < 1e-6)), 0.0, g)
+    gg = float(g @ g)
+    if gg < 1e-6:
+        return None
+    return np.clip(-(depth + SMOOTH_NUDGE_MARGIN_MM) * g / gg,
+                   np.maximum(-SMOOTH_NUDGE_RAD, -dn), np.minimum(SMOOTH_NUDGE_RAD, up))
 
 
 class _Repair:
@@ -2087,7 +2118,7 @@ class _Repair:
         self.guard = np.repeat(g[:, None], 5, axis=1)
         self.h = t[1] - t[0] if n > 1 else 1.0 / SMOOTH_RATE_HZ
         self.tm = t[:-1] + 0.5 * self.h
-        self.qbm = traj.base(self.tm)
+        self.qbm = _clamp_base(traj, traj.base(self.tm), traj._hand_ik_setup()[0])
         self.own_m = [np.ascontiguousarray(np.stack(
             [traj.engaged(f, self.tm), np.full(n - 1, -1)], axis=1).astype(np.int64))
             for f in range(5)]
