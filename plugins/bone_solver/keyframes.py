@@ -552,10 +552,10 @@ def _move_strike_points(arm, kin, kf, st, surf, args, bounds, q_prev, wp, q, tip
 
 def _strike_risk(arm, kin, kf, q, st) -> bool:
     """Whether the pose q leaves a striking finger 2-5 on a white key with its DIP less
-    than `fix_arch_mm` above its fingertip (before the strike the DIP leads the finger into its own key), or with
-    its DIP beside its key over the next white key (more than `fix_out_mm` beyond the
-    edge) and less than `fix_sink_mm` above the key tops (the key's travel takes the DIP,
-    sinking with the tip, into that neighbour)."""
+    than `fix_arch_mm` above its fingertip (before the strike the DIP leads the finger
+    into its own key), or with its DIP beside its key over the next white key (more than
+    `fix_out_mm` beyond the edge) and less than `fix_sink_mm` above the key tops (the
+    key's travel takes the DIP, sinking with the tip, into that neighbour)."""
     kb = standard_keyboard()
     P = kin.fk(q[None])[0][0]
     for f, s in kf.strikes.items():
