@@ -710,3 +710,53 @@ def test_smoothing_checks_the_motion_that_is_played(exercise):
         want = qb.copy()
         want[:, ik] = np.clip(qb[:, ik] + sp(t), traj.arm.lo[ik], traj.arm.hi[ik])
         assert np.allclose(traj.q(t), want, atol=1e-12)
+
+
+def test_hand_ik_holds_a_striking_dip_out_of_the_next_key(monkeypatch):
+    """The left hand's middle finger on C4 with the thumb on G4, struck again and again
+    (then 5-2 on G3-E4), its keyframes solved without `_arch_fix` (their DIP beside C4,
+    low over D4: see the test above). While the finger plays C4 the hand IK weighs its
+    segment floor as firmly as the contact (SEG_W_CONTACT = IK_CONTACT): as the key goes
+    down the DIP stays out of D4 (at 1 it sank into it with the tip)."""
+    import functools
+
+    from workbench.io.pig import midi_to_spelled
+    from workbench.model import FingeredNote
+
+    from pianocg_plugins.bone_solver import keyframes as K
+    from pianocg_plugins.bone_solver import pipeline as pl
+    from pianocg_plugins.bone_solver import trajectory as tr
+
+    pattern = [((60, 67), (3, 1)), ((55, 64), (5, 2))] * 3
+    notes, fn = [], []
+    for i, (pitches, _) in enumerate(pattern):
+        for p in pitches:
+            notes.append(Note(pitch=p, hand=1, staff=2, position=0.5 * i, duration=0.45,
+                              velocity=70, time_s=0.2 + i / 3.0, duration_s=0.28, id=len(notes)))
+    score = Score(group_events(notes), tempo_bpm=90.0)
+    for e in score.events:
+        for n in sorted(e.notes, key=lambda n: n.pitch):
+            f = dict(zip(*pattern[e.index]))[n.pitch]
+            fn.append(FingeredNote(len(fn), n.time_s, n.time_s + 0.28, n.pitch,
+                                   midi_to_spelled(n.pitch), 70, 64, 1, -f, str(-f), e.index))
+    fing = Fingering(fn, source="test")
+    monkeypatch.setattr(pl, "IKSettings",
+                        functools.partial(K.IKSettings, fix_w_arch=0.0, fix_w_lat=0.0))
+
+    def dip_depth():
+        traj = animate(score, fing).hands[1].traj
+        t = np.arange(0.0, 2.2, 0.002)
+        eng = traj.engaged(2, t)
+        on = eng >= 0
+        assert set(eng[on]) == {60}
+        P = traj.kin.points(np.clip(traj.q_ik(t[on]), traj.arm.lo, traj.arm.hi))
+        dip = np.ascontiguousarray(tr.finger_points(traj.arm, P, 2)["dip"])
+        ex = np.stack([eng[on], -np.ones(on.sum(), dtype=np.int64)], axis=1)
+        return float(tr.seg_depths(dip, ex, *tr.key_arrays(), tr.white_midis()).max())
+
+    assert tr.SEG_W_CONTACT == tr.IK_CONTACT
+    firm = dip_depth()
+    monkeypatch.setattr(tr, "SEG_W_CONTACT", 1.0)
+    soft = dip_depth()
+    assert soft > 1.0            # the DIP more than 1 mm inside D4 (the measure's event)
+    assert firm < 0.5 and firm < soft - 0.5

@@ -300,9 +300,9 @@ class IKSettings:
 # Segment settings that hold the DIP and distal middle of every finger 2-5 2 mm above the
 # key tops, as firmly as the stiffened contact: `IKSettings(**STRIKE_SEG)`. Without them
 # a strike pose may leave the striking finger flat, its DIP below its own key's top or at
-# the edge of the next (the hand IK, its segment floor weighing SEG_W_CONTACT = 1 against
-# the contact's IK_CONTACT = 3, then lifts the DIP only part of the way, and the key's
-# travel takes it into the key beside). Measured with benchmarks/bone.py (session 4):
+# the edge of the next (the hand IK, its segment floor then weighing SEG_W_CONTACT = 1
+# against the contact's IK_CONTACT = 3, lifted the DIP only part of the way, and the key's
+# travel took it into the key beside). Measured with benchmarks/bone.py (session 4):
 # penetration events over its five pieces 28 -> 4, but Maple Leaf's solve time 0.103 x
 # music (the keyframes' CPU doubles: `_refine` runs 39 times instead of 11), its jerk ratio
 # 0.86-0.94, the performed take's tip error 1.99 mm, and the exercise's left-hand leap

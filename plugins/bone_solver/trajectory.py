@@ -619,7 +619,13 @@ def _barrier(x, lo, hi, m):
 # per mm² (a curled finger rising out of a white key lifts or uncurls before its DIP can
 # pass through the black keys behind).
 SEG_W = 6.0
-SEG_W_CONTACT = 1.0      # ... and this while the finger holds a key (the contact ramps)
+SEG_W_CONTACT = 3.0      # ... and this while the finger holds a key (the contact ramps; the
+                         # thumb always): as firm as its tip's contact (IK_CONTACT). At 1 the
+                         # IK traded the floor of a striking finger's DIP (or PIP, the thumb's
+                         # distal) beside its key for the contact: as the key went down the
+                         # DIP sank with the tip into the next white key (Maple Leaf
+                         # performed, session 5: 4 such events -> 0, the exercise's motion
+                         # unchanged; 2: one left; 4: the jerk ratio up)
 # (SEG_CLEAR_MM, from keyframes: the segment floor is this far above the key top under the point)
 SEG_GROW_MM = 1.0        # ... a black key's box grown by this (a DIP meets it ahead of its edge)
 NSEG = 4                 # DIP, distal middle, PIP, and the tip itself
