@@ -33,7 +33,8 @@ the hand (wrist and fingers) through whole-hand inverse kinematics, over a C2 ar
    their targets (a tip on its key weighted IK_CONTACT), regularised toward the base
    (ik_lambda; the wrist IK_WRIST times stiffer, the spreads IK_STIFF, the thumb CMC IK_CMC times),
    tracked sample to sample; every finger's DIP, distal middle, PIP and tip kept above the
-   key under it (`seg_floor`, one-sided residuals of weight SEG_W, its own key open only
+   key under it (`seg_floor`, one-sided residuals of weight SEG_W, SEG_W_CONTACT = IK_CONTACT
+   while the finger is on its key; its own key open only
    from its strike: a rising curled finger lifts or uncurls before passing over the black
    keys; `seg_floor_ik`: near the edge of a higher neighbouring key the floor rises toward
    its top rather than stepping there, so the IK meets no wall it could only jump over and
