@@ -33,7 +33,8 @@ the hand (wrist and fingers) through whole-hand inverse kinematics, over a C2 ar
    their targets (a tip on its key weighted IK_CONTACT), regularised toward the base
    (ik_lambda; the wrist IK_WRIST times stiffer, the spreads IK_STIFF, the thumb CMC IK_CMC times),
    tracked sample to sample; every finger's DIP, distal middle, PIP and tip kept above the
-   key under it (`seg_floor`, one-sided residuals of weight SEG_W, its own key open only
+   key under it (`seg_floor`, one-sided residuals of weight SEG_W, SEG_W_CONTACT = IK_CONTACT
+   while the finger is on its key; its own key open only
    from its strike: a rising curled finger lifts or uncurls before passing over the black
    keys; `seg_floor_ik`: near the edge of a higher neighbouring key the floor rises toward
    its top rather than stepping there, so the IK meets no wall it could only jump over and
@@ -619,7 +620,13 @@ def _barrier(x, lo, hi, m):
 # per mm² (a curled finger rising out of a white key lifts or uncurls before its DIP can
 # pass through the black keys behind).
 SEG_W = 6.0
-SEG_W_CONTACT = 1.0      # ... and this while the finger holds a key (the contact ramps)
+SEG_W_CONTACT = 3.0      # ... and this while the finger holds a key (the contact ramps; the
+                         # thumb always): as firm as its tip's contact (IK_CONTACT). At 1 the
+                         # IK traded the floor of a striking finger's DIP (or PIP, the thumb's
+                         # distal) beside its key for the contact: as the key went down the
+                         # DIP sank with the tip into the next white key (Maple Leaf
+                         # performed, session 5: 4 such events -> 0, the exercise's motion
+                         # unchanged; 2: one left; 4: the jerk ratio up)
 # (SEG_CLEAR_MM, from keyframes: the segment floor is this far above the key top under the point)
 SEG_GROW_MM = 1.0        # ... a black key's box grown by this (a DIP meets it ahead of its edge)
 NSEG = 4                 # DIP, distal middle, PIP, and the tip itself
