@@ -710,3 +710,39 @@ def test_smoothing_checks_the_motion_that_is_played(exercise):
         want = qb.copy()
         want[:, ik] = np.clip(qb[:, ik] + sp(t), traj.arm.lo[ik], traj.arm.hi[ik])
         assert np.allclose(traj.q(t), want, atol=1e-12)
+
+
+def test_nudge_sees_a_black_keys_front_face_and_the_whole_bump():
+    """The nudge (`_nudge_out`) measures a finger point at a black key by its distance to
+    the key box's nearest face (`_Repair.face_depths`): continuous as a DIP passes the
+    front face below the top (the height under it jumps there, which a finite-difference
+    gradient cannot see), > 0 exactly where the point is inside; and its step
+    (`_nudge_step` with rows) puts every moment of the bump out, where the step of the
+    deepest moment alone takes another into the key."""
+    from pianocg_plugins.bone_solver import trajectory as tr
+    ka = (*tr.key_arrays(), tr.white_midis())
+    kx0, kx1, ky0, ktop, kblack, _ = ka
+    b = 78 - 21
+    assert kblack[b]
+    rep = tr._Repair.__new__(tr._Repair)
+    rep.ka = ka
+    y = np.arange(ky0[b] - 10.0, ky0[b] + 5.0, 0.05)
+    pts = np.stack([np.full(len(y), 0.5 * (kx0[b] + kx1[b])), y,
+                    np.full(len(y), ktop[b] - 6.0)], axis=1)
+    own = np.full((len(y), 2), -1, dtype=np.int64)
+    height = rep._deepest([pts], own)
+    face = rep.face_depths([pts], own)
+    assert np.max(np.abs(np.diff(height))) > 5.0          # the height under it jumps
+    assert np.max(np.abs(np.diff(face))) < 0.051          # the distance to the face does not
+    inside = height > 0.0                                 # (in the grown box, under the black top)
+    assert np.array_equal(face > 0, inside)
+    assert np.allclose(face[inside], np.minimum(y[inside] - (ky0[b] - tr.SEG_GROW_MM), 6.0))
+    # two moments of a bump: the deepest (1 mm in) and one 1 mm out that the deepest's own
+    # step would push 0.6 mm in
+    g = np.array([[1.0, -10.0], [-10.0, 10.0]])
+    d = np.array([1.0, -1.0])
+    q, lo, hi = np.zeros(2), np.full(2, -1.0), np.full(2, 1.0)
+    one = tr._nudge_step(g[0], d[0], q, lo, hi)
+    assert d[1] + g[1] @ one > 0.0
+    both = tr._nudge_step(g, d, q, lo, hi, np.ones(2))
+    assert np.all(d + g @ both <= -tr.SMOOTH_NUDGE_MARGIN_MM + 1e-3)

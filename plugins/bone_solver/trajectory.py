@@ -63,8 +63,10 @@ the hand (wrist and fingers) through whole-hand inverse kinematics, over a C2 ar
    never at a strike) with a margin (black keys grown, tops raised), the IK solved again
    over the window and smoothed again. Last (`_nudge_out`), a point still inside a key
    (at a grid sample or between two) is lifted out by its finger's joints in a C2 bump:
-   the smallest (linearised) change that clears it, a joint at its limit left out and
-   none stepped past its range (`_nudge_step`) — not a pull onto the per-sample IK,
+   the smallest (linearised) change that clears it at every moment of the bump (at a
+   black key the distance to the box's nearest face, `_Repair.face_depths`), a joint at
+   its limit left out and none stepped past its range (`_nudge_step`) — not a pull onto
+   the per-sample IK,
    whose kinks the smoothing removed. All these checks see the motion `q` plays: the
    base's joints outside the IK clamped to their ranges (`_clamp_base`).
    The per-sample IK now and then changes branch or meets a limit: without this, a kink
@@ -137,6 +139,9 @@ SMOOTH_NUDGE_S = 0.05     # ... in a C2 bump with ramps this long ...
 SMOOTH_NUDGE_ROUNDS = 6   # ... checked again this many times (the little finger's fast leaps need them)
 SMOOTH_NUDGE_HELD = 1.0   # ... for a finger on its key, allowed away from strikes this much (0: only as it leaves the key)
 SMOOTH_NUDGE_FD = 1e-3    # ... (the finite-difference step of its depth gradient, rad)
+SMOOTH_NUDGE_NEAR_MM = 2.0  # ... every moment of the bump (grid samples, midpoints) nearer a key's face than this ...
+SMOOTH_NUDGE_ROW_MIN = 0.2  # ... where the bump lifts at least this much (of its full step) is lifted out by it
+SMOOTH_NUDGE_ITERS = 50   # ... (the step under those linearised rows: this many Hildreth sweeps at most)
 REPAIR_ROUNDS = 3        # verify and repair (after the smoothing): rounds ...
 REPAIR_TOL_MM = 0.9      # ... where a finger point is deeper than this in a key (at a grid
                          #     sample, where the IK put it too, or between two samples)
@@ -1979,10 +1984,15 @@ def _nudge_out(traj: HandTrajectory, t, out, ik, qb, P, points, rep: "_Repair",
     """Last step of `smooth_hand` (in place on `out`, the smoothed deviations, and `P`, their
     joint positions): wherever a point of finger f is still more than SMOOTH_NUDGE_TOL_MM
     inside a key (at a grid sample or at the spline's midpoint between two: the measure
-    oversamples), its deepest moment gets the minimal-norm change of that finger's joints
-    that, linearised (finite differences), puts the point SMOOTH_NUDGE_MARGIN_MM out
-    (at most SMOOTH_NUDGE_RAD a joint), added as a C2 bump (1 over the run, cubic B-spline
-    ramps SMOOTH_NUDGE_S wide) — a smooth lift, not a pull onto the per-sample IK, whose
+    oversamples), the run gets a C2 bump (1 over the run, cubic B-spline ramps
+    SMOOTH_NUDGE_S wide) of the minimal-norm change of that finger's joints that,
+    linearised (finite differences) at every moment of the bump where it lifts at least
+    SMOOTH_NUDGE_ROW_MIN and the finger is within SMOOTH_NUDGE_NEAR_MM of a key, puts the
+    finger SMOOTH_NUDGE_MARGIN_MM out there (at most SMOOTH_NUDGE_RAD a joint), the depth
+    at a black key being the distance to its box's nearest face (`_Repair.face_depths`:
+    a DIP that came in through the front face is backed out through it, where lifting it
+    through the top took it, at the bump's earlier moments, into the key through that
+    face) — a smooth lift, not a pull onto the per-sample IK, whose
     branch changes the smoothing exists to remove (blending onto the IK there raised the
     jerk past the linear baseline's). A millimetre of smoothing at a black key's front
     face, the relax pull on a free finger or the little finger's heavy smoothing across a
@@ -2040,28 +2050,40 @@ def _nudge_out(traj: HandTrajectory, t, out, ik, qb, P, points, rep: "_Repair",
             st = np.flatnonzero(np.diff(np.concatenate([[0], ins.astype(int)])) == 1)
             en = np.flatnonzero(np.diff(np.concatenate([ins.astype(int), [0]])) == -1)
             cols = np.flatnonzero(owner == f)
+            nc = len(cols)
             for a, b in zip(st, en):
-                i = a + int(np.argmax(dd[a:b + 1]))
-                if dmid[i, f] >= dg[i, f]:        # the deepest moment is a midpoint
-                    q0 = rep.qbm[i].copy()
-                    q0[ik] = np.clip(q0[ik] + sp(rep.tm[i]), arm.lo[ik], arm.hi[ik])
-                    own = rep.own_m[f][i:i + 1]
-                else:
-                    q0 = qb[i].copy()
-                    q0[ik] = np.clip(q0[ik] + out[i], arm.lo[ik], arm.hi[ik])
-                    own = rep.own[f][i:i + 1]
-                Q = np.repeat(q0[None], len(cols) + 1, axis=0)
-                Q[np.arange(1, len(cols) + 1), ik[cols]] += SMOOTH_NUDGE_FD
-                Pq = traj.kin.points(Q)
-                dq = rep._deepest(points(Pq, f), np.ascontiguousarray(np.repeat(own, len(Q), 0)))
-                step = _nudge_step((dq[1:] - dq[0]) / SMOOTH_NUDGE_FD, float(dq[0]),
-                                   q0[ik[cols]], arm.lo[ik[cols]], arm.hi[ik[cols]])
-                if step is None:
-                    continue
                 m = np.zeros(n)
                 m[a:min(b + 2, n)] = 1.0        # (a midpoint run: both its samples)
                 bump = np.convolve(maximum_filter1d(m, 2 * pad + 1, mode="nearest"), kern,
                                    mode="same") * guard[f]
+                # the bump's moments (grid samples and the midpoints between them) where it
+                # lifts enough to matter, each linearised (finite differences)
+                gi = np.flatnonzero(bump > SMOOTH_NUDGE_ROW_MIN)
+                mi = gi[:-1][np.diff(gi) == 1]
+                if not len(gi):
+                    continue
+                if sp is None:
+                    sp = make_interp_spline(t, out, k=3)
+                q0 = np.concatenate([qb[gi], rep.qbm[mi]])
+                q0[:, ik] = np.clip(q0[:, ik] + np.concatenate([out[gi], sp(rep.tm[mi])]),
+                                    arm.lo[ik], arm.hi[ik])
+                own = np.concatenate([rep.own[f][gi], rep.own_m[f][mi]])
+                rw = np.concatenate([bump[gi], 0.5 * (bump[mi] + bump[mi + 1])])
+                R = len(q0)
+                Q = np.repeat(q0[:, None, :], nc + 1, axis=1)
+                Q[:, np.arange(1, nc + 1), ik[cols]] += SMOOTH_NUDGE_FD
+                Q = Q.reshape(R * (nc + 1), -1)
+                dq = rep.face_depths(points(traj.kin.points(Q), f),
+                                     np.repeat(own, nc + 1, axis=0)).reshape(R, nc + 1)
+                near_ = dq[:, 0] > -SMOOTH_NUDGE_NEAR_MM
+                if not near_.any():
+                    continue
+                k = int(np.argmax(dq[:, 0]))
+                step = _nudge_step((dq[near_, 1:] - dq[near_, :1]) / SMOOTH_NUDGE_FD,
+                                   dq[near_, 0], q0[k, ik[cols]], arm.lo[ik[cols]],
+                                   arm.hi[ik[cols]], rw[near_])
+                if step is None:
+                    continue
                 out[:, cols] += bump[:, None] * step[None, :]
                 changed |= bump > 0
         if not changed.any():
@@ -2072,20 +2094,49 @@ def _nudge_out(traj: HandTrajectory, t, out, ik, qb, P, points, rep: "_Repair",
         P[r] = traj.kin.points(qs)
 
 
-def _nudge_step(g: np.ndarray, depth: float, q: np.ndarray, lo: np.ndarray,
-                hi: np.ndarray) -> np.ndarray | None:
+def _nudge_step(g: np.ndarray, depth, q: np.ndarray, lo: np.ndarray,
+                hi: np.ndarray, w: np.ndarray | None = None) -> np.ndarray | None:
     """The nudge's joint step: the minimal-norm change that, linearised (depth gradient g,
     mm/rad, of the joints q), puts a point `depth` mm inside a key SMOOTH_NUDGE_MARGIN_MM
     out — at most SMOOTH_NUDGE_RAD a joint and never past a joint's range [lo, hi]; a
     joint at its limit (the motion is clamped there: a step along it does nothing) is
-    left out and the others take the step. None: no joint can lift the point."""
+    left out and the others take the step. None: no joint can lift the point.
+    With rows (g (R, k), depth (R,), w (R,): the moments of a bump, each getting w of the
+    step), the smallest step that puts every row out (Hildreth's method, at most
+    SMOOTH_NUDGE_ITERS sweeps): a lift computed at the deepest moment alone took the
+    finger at the bump's other moments — a DIP just in front of a black key's face —
+    into the key."""
+    g = np.atleast_2d(np.asarray(g, float))
+    d = np.atleast_1d(np.asarray(depth, float))
+    w = np.ones(len(d)) if w is None else np.asarray(w, float)
     up, dn = hi - q, q - lo
-    g = np.where(((g < 0) & (up < 1e-6)) | ((g > 0) & (dn < 1e-6)), 0.0, g)
-    gg = float(g @ g)
-    if gg < 1e-6:
+    lim = np.any(((g < 0) & (up < 1e-6)) | ((g > 0) & (dn < 1e-6)), axis=0)
+    A = w[:, None] * np.where(lim[None, :], 0.0, g)
+    aa = np.einsum("ij,ij->i", A, A)
+    keep = aa >= 1e-6 * w ** 2
+    if not keep.any():
         return None
-    return np.clip(-(depth + SMOOTH_NUDGE_MARGIN_MM) * g / gg,
-                   np.maximum(-SMOOTH_NUDGE_RAD, -dn), np.minimum(SMOOTH_NUDGE_RAD, up))
+    A, aa, c = A[keep], aa[keep], -SMOOTH_NUDGE_MARGIN_MM - d[keep]
+    if len(c) == 1:
+        if c[0] >= 0.0:            # already out
+            return None
+        s = c[0] * A[0] / aa[0]
+    else:
+        lam = np.zeros(len(c))
+        s = np.zeros(A.shape[1])
+        for _ in range(SMOOTH_NUDGE_ITERS):
+            moved = 0.0
+            for i in range(len(c)):
+                nl = max(0.0, lam[i] + (A[i] @ s - c[i]) / aa[i])
+                if nl != lam[i]:
+                    s -= (nl - lam[i]) * A[i]
+                    moved = max(moved, abs(nl - lam[i]) * np.sqrt(aa[i]))
+                    lam[i] = nl
+            if moved < 1e-4:
+                break
+        if not np.any(s):
+            return None
+    return np.clip(s, np.maximum(-SMOOTH_NUDGE_RAD, -dn), np.minimum(SMOOTH_NUDGE_RAD, up))
 
 
 class _Repair:
@@ -2162,6 +2213,36 @@ class _Repair:
         (keys at rest, black boxes grown by SEG_GROW_MM), its engaged key excluded."""
         own = self.own[f] if rows is None else np.ascontiguousarray(self.own[f][rows])
         return self._deepest(pts, own)
+
+    def face_depths(self, pts, own: np.ndarray) -> np.ndarray:
+        """The depth the nudge lifts (`_nudge_out`): the deepest of the points `pts` as in
+        `_deepest`, except that at a black key's (grown) box, below its top and not beside
+        it, a point's depth is its signed distance to the box's nearest face (> 0 inside,
+        < 0 in front of or beside it). The height under the point jumps (−20 to +1 mm) as
+        a DIP enters a black key through its front face, which a finite-difference
+        gradient does not see; the distance to the face is continuous there, and its
+        gradient backs the point out through the face it came in by."""
+        kx0, kx1, ky0, ktop, kblack, wmidi = self.ka
+        own = np.asarray(own)
+        best = None
+        for p in pts:
+            x, y, z = p[:, 0], p[:, 1], p[:, 2]
+            w = np.floor((x - kx0[wmidi[0] - 21]) / 23.5).astype(np.int64)
+            ok = (y >= 0.0) & (y <= 150.0) & (w >= 0) & (w < len(wmidi))
+            m = wmidi[np.clip(w, 0, len(wmidi) - 1)]
+            mine = (m == own[:, 0]) | (m == own[:, 1])
+            d = np.where(ok & ~mine, ktop[m - 21] - z, -1e3)
+            g = SEG_GROW_MM
+            for sd in (-1, 1):
+                kb = m + sd - 21
+                bi = np.clip(kb, 0, len(kblack) - 1)
+                on = ok & (kb >= 0) & (kb < len(kblack)) & kblack[bi] & \
+                    (bi + 21 != own[:, 0]) & (bi + 21 != own[:, 1])
+                face = np.minimum(np.minimum(ktop[bi] - z, y - (ky0[bi] - g)),
+                                  np.minimum(x - (kx0[bi] - g), kx1[bi] + g - x))
+                d = np.where(on, np.maximum(d, face), d)
+            best = d if best is None else np.maximum(best, d)
+        return best
 
     def _deepest(self, pts, own: np.ndarray) -> np.ndarray:
         """The deepest of the points `pts` below the key top under each, keys `own` open."""
