@@ -746,3 +746,8 @@ def test_nudge_sees_a_black_keys_front_face_and_the_whole_bump():
     assert d[1] + g[1] @ one > 0.0
     both = tr._nudge_step(g, d, q, lo, hi, np.ones(2))
     assert np.all(d + g @ both <= -tr.SMOOTH_NUDGE_MARGIN_MM + 1e-3)
+    # the tip kept (its Jacobian rows): the point still comes out, the tip stays
+    tip = np.array([[1.0, 1.0], [0.0, 0.0], [0.0, 0.0]])
+    kept = tr._nudge_step(g[0], d[0], q, lo, hi, None, tip)
+    assert abs(tip[0] @ kept) <= tr.SMOOTH_NUDGE_TIP_MM + 1e-3
+    assert d[0] + g[0] @ kept <= -tr.SMOOTH_NUDGE_MARGIN_MM + 1e-3

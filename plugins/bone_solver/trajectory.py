@@ -142,6 +142,8 @@ SMOOTH_NUDGE_FD = 1e-3    # ... (the finite-difference step of its depth gradien
 SMOOTH_NUDGE_NEAR_MM = 2.0  # ... every moment of the bump (grid samples, midpoints) nearer a key's face than this ...
 SMOOTH_NUDGE_ROW_MIN = 0.2  # ... where the bump lifts at least this much (of its full step) is lifted out by it
 SMOOTH_NUDGE_ITERS = 50   # ... (the step under those linearised rows: this many Hildreth sweeps at most)
+SMOOTH_NUDGE_KEEP_TIP = True  # ... a held finger inside a key at a strike: nudged with its tip kept (linearised)
+SMOOTH_NUDGE_TIP_MM = 0.05    # ... within this
 REPAIR_ROUNDS = 3        # verify and repair (after the smoothing): rounds ...
 REPAIR_TOL_MM = 0.9      # ... where a finger point is deeper than this in a key (at a grid
                          #     sample, where the IK put it too, or between two samples)
@@ -1999,8 +2001,11 @@ def _nudge_out(traj: HandTrajectory, t, out, ik, qb, P, points, rep: "_Repair",
     fast lift is undone this way (a joint at its limit is left out of the step — the
     motion is clamped there, so a step along it would do nothing — and no joint is
     stepped past its range: the little finger's leap over a black key, its spread at
-    the limit, is lifted by its flexions). Not at the hand's strikes for a finger on or about to
-    strike its key (ramped in over SMOOTH_NUDGE_S after REPAIR_STRIKE_S); the wrist is
+    the limit, is lifted by its flexions). At the hand's strikes, for a finger on or about
+    to strike its key (ramped in over SMOOTH_NUDGE_S after REPAIR_STRIKE_S), only with its
+    tip kept (SMOOTH_NUDGE_KEEP_TIP: the linearised tip moves at most SMOOTH_NUDGE_TIP_MM
+    at the deepest moment and at the finger's strikes in the bump; a step that cannot keep
+    it is dropped) — a held finger's DIP beside a black key as its key goes down; the wrist is
     left alone (it carries the other fingers). SMOOTH_NUDGE_ROUNDS rounds, each checking
     again."""
     from scipy.interpolate import make_interp_spline
@@ -2044,18 +2049,26 @@ def _nudge_out(traj: HandTrajectory, t, out, ik, qb, P, points, rep: "_Repair",
                 continue
             if guard[f] is None:
                 guard[f] = np.maximum(gw * SMOOTH_NUDGE_HELD, 1.0 - traj.contact(f, t))
-            ins = (dd > tol) & (guard[f] > 0.5)
-            if not ins.any():
+            ok = guard[f] > 0.5
+            ins = (dd > tol) & ok
+            # (a held finger at a strike: its tip kept where it is)
+            kt = (dd > tol) & ~ok if SMOOTH_NUDGE_KEEP_TIP else np.zeros(n, bool)
+            if not ins.any() and not kt.any():
                 continue
-            st = np.flatnonzero(np.diff(np.concatenate([[0], ins.astype(int)])) == 1)
-            en = np.flatnonzero(np.diff(np.concatenate([ins.astype(int), [0]])) == -1)
+            runs = []
+            for msk, keep_tip in ((ins, False), (kt, True)):
+                st = np.flatnonzero(np.diff(np.concatenate([[0], msk.astype(int)])) == 1)
+                en = np.flatnonzero(np.diff(np.concatenate([msk.astype(int), [0]])) == -1)
+                runs += [(a, b, keep_tip) for a, b in zip(st, en)]
             cols = np.flatnonzero(owner == f)
             nc = len(cols)
-            for a, b in zip(st, en):
+            for a, b, keep_tip in runs:
                 m = np.zeros(n)
                 m[a:min(b + 2, n)] = 1.0        # (a midpoint run: both its samples)
                 bump = np.convolve(maximum_filter1d(m, 2 * pad + 1, mode="nearest"), kern,
-                                   mode="same") * guard[f]
+                                   mode="same")
+                if not keep_tip:
+                    bump *= guard[f]
                 # the bump's moments (grid samples and the midpoints between them) where it
                 # lifts enough to matter, each linearised (finite differences)
                 gi = np.flatnonzero(bump > SMOOTH_NUDGE_ROW_MIN)
@@ -2073,17 +2086,29 @@ def _nudge_out(traj: HandTrajectory, t, out, ik, qb, P, points, rep: "_Repair",
                 Q = np.repeat(q0[:, None, :], nc + 1, axis=1)
                 Q[:, np.arange(1, nc + 1), ik[cols]] += SMOOTH_NUDGE_FD
                 Q = Q.reshape(R * (nc + 1), -1)
-                dq = rep.face_depths(points(traj.kin.points(Q), f),
+                PQ = traj.kin.points(Q)
+                dq = rep.face_depths(points(PQ, f),
                                      np.repeat(own, nc + 1, axis=0)).reshape(R, nc + 1)
                 near_ = dq[:, 0] > -SMOOTH_NUDGE_NEAR_MM
                 if not near_.any():
                     continue
                 k = int(np.argmax(dq[:, 0]))
+                tipj = None
+                if keep_tip:            # the tip's Jacobians at the deepest moment and the strikes
+                    tr_ = np.concatenate([t[gi], rep.tm[mi]])
+                    sts = np.array([e.strike.time_s for e in traj.engagements.get(f, [])])
+                    sel = np.zeros(R, bool)
+                    sel[k] = True
+                    if len(sts):
+                        sel |= np.min(np.abs(tr_[:, None] - sts[None, :]), axis=1) < 0.75 / rate
+                    pt = PQ[:, arm.tips[f]].reshape(R, nc + 1, 3)[sel]
+                    tipj = (rw[sel, None, None] * (pt[:, 1:] - pt[:, :1]) / SMOOTH_NUDGE_FD
+                            ).transpose(0, 2, 1).reshape(-1, nc)
                 step = _nudge_step((dq[near_, 1:] - dq[near_, :1]) / SMOOTH_NUDGE_FD,
                                    dq[near_, 0], q0[k, ik[cols]], arm.lo[ik[cols]],
-                                   arm.hi[ik[cols]], rw[near_])
-                if step is None:
-                    continue
+                                   arm.hi[ik[cols]], rw[near_], tipj)
+                if step is None or (keep_tip and np.max(np.abs(tipj @ step)) > 6 * SMOOTH_NUDGE_TIP_MM):
+                    continue            # (the tip cannot be kept: left as it is)
                 out[:, cols] += bump[:, None] * step[None, :]
                 changed |= bump > 0
         if not changed.any():
@@ -2095,7 +2120,8 @@ def _nudge_out(traj: HandTrajectory, t, out, ik, qb, P, points, rep: "_Repair",
 
 
 def _nudge_step(g: np.ndarray, depth, q: np.ndarray, lo: np.ndarray,
-                hi: np.ndarray, w: np.ndarray | None = None) -> np.ndarray | None:
+                hi: np.ndarray, w: np.ndarray | None = None,
+                keep: np.ndarray | None = None) -> np.ndarray | None:
     """The nudge's joint step: the minimal-norm change that, linearised (depth gradient g,
     mm/rad, of the joints q), puts a point `depth` mm inside a key SMOOTH_NUDGE_MARGIN_MM
     out — at most SMOOTH_NUDGE_RAD a joint and never past a joint's range [lo, hi]; a
@@ -2105,7 +2131,7 @@ def _nudge_step(g: np.ndarray, depth, q: np.ndarray, lo: np.ndarray,
     step), the smallest step that puts every row out (Hildreth's method, at most
     SMOOTH_NUDGE_ITERS sweeps): a lift computed at the deepest moment alone took the
     finger at the bump's other moments — a DIP just in front of a black key's face —
-    into the key."""
+    into the key. `keep` (m, k): rows kept within ±SMOOTH_NUDGE_TIP_MM (the tip's)."""
     g = np.atleast_2d(np.asarray(g, float))
     d = np.atleast_1d(np.asarray(depth, float))
     w = np.ones(len(d)) if w is None else np.asarray(w, float)
@@ -2113,10 +2139,17 @@ def _nudge_step(g: np.ndarray, depth, q: np.ndarray, lo: np.ndarray,
     lim = np.any(((g < 0) & (up < 1e-6)) | ((g > 0) & (dn < 1e-6)), axis=0)
     A = w[:, None] * np.where(lim[None, :], 0.0, g)
     aa = np.einsum("ij,ij->i", A, A)
-    keep = aa >= 1e-6 * w ** 2
-    if not keep.any():
+    keep_r = aa >= 1e-6 * w ** 2
+    if not keep_r.any():
         return None
-    A, aa, c = A[keep], aa[keep], -SMOOTH_NUDGE_MARGIN_MM - d[keep]
+    A, aa, c = A[keep_r], aa[keep_r], -SMOOTH_NUDGE_MARGIN_MM - d[keep_r]
+    if keep is not None:        # |keep s| <= SMOOTH_NUDGE_TIP_MM (the tip kept), both ways
+        E = np.where(lim[None, :], 0.0, keep)
+        ee = np.einsum("ij,ij->i", E, E)
+        E, ee = E[ee > 1e-9], ee[ee > 1e-9]
+        A = np.concatenate([A, E, -E])
+        aa = np.concatenate([aa, ee, ee])
+        c = np.concatenate([c, np.full(2 * len(E), SMOOTH_NUDGE_TIP_MM)])
     if len(c) == 1:
         if c[0] >= 0.0:            # already out
             return None
