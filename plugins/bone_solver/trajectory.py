@@ -65,8 +65,8 @@ the hand (wrist and fingers) through whole-hand inverse kinematics, over a C2 ar
    (at a grid sample or between two) is lifted out by its finger's joints in a C2 bump:
    the smallest (linearised) change that clears it at every moment of the bump (at a
    black key the distance to the box's nearest face, `_Repair.face_depths`), a joint at
-   its limit left out and none stepped past its range (`_nudge_step`) — not a pull onto
-   the per-sample IK,
+   its limit left out and none stepped past its range (`_nudge_step`; at the hand's
+   strikes a held finger only with its tip kept) — not a pull onto the per-sample IK,
    whose kinks the smoothing removed. All these checks see the motion `q` plays: the
    base's joints outside the IK clamped to their ranges (`_clamp_base`).
    The per-sample IK now and then changes branch or meets a limit: without this, a kink
@@ -143,7 +143,8 @@ SMOOTH_NUDGE_NEAR_MM = 2.0  # ... every moment of the bump (grid samples, midpoi
 SMOOTH_NUDGE_ROW_MIN = 0.2  # ... where the bump lifts at least this much (of its full step) is lifted out by it
 SMOOTH_NUDGE_ITERS = 50   # ... (the step under those linearised rows: this many Hildreth sweeps at most)
 SMOOTH_NUDGE_KEEP_TIP = True  # ... a held finger inside a key at a strike: nudged with its tip kept (linearised)
-SMOOTH_NUDGE_TIP_MM = 0.05    # ... within this
+SMOOTH_NUDGE_TIP_MM = 0.05    # ... within this (its linearised move at the deepest moment and the strikes) ...
+SMOOTH_NUDGE_TIP_DROP_MM = 1.0  # ... a step that moves it more than this there dropped (the rows cannot all be met)
 REPAIR_ROUNDS = 3        # verify and repair (after the smoothing): rounds ...
 REPAIR_TOL_MM = 0.9      # ... where a finger point is deeper than this in a key (at a grid
                          #     sample, where the IK put it too, or between two samples)
@@ -2004,8 +2005,9 @@ def _nudge_out(traj: HandTrajectory, t, out, ik, qb, P, points, rep: "_Repair",
     the limit, is lifted by its flexions). At the hand's strikes, for a finger on or about
     to strike its key (ramped in over SMOOTH_NUDGE_S after REPAIR_STRIKE_S), only with its
     tip kept (SMOOTH_NUDGE_KEEP_TIP: the linearised tip moves at most SMOOTH_NUDGE_TIP_MM
-    at the deepest moment and at the finger's strikes in the bump; a step that cannot keep
-    it is dropped) — a held finger's DIP beside a black key as its key goes down; the wrist is
+    at the deepest moment and at the finger's strikes in the bump, as far as those rows can
+    be met together; a step that moves it more than SMOOTH_NUDGE_TIP_DROP_MM there is
+    dropped) — a held finger's DIP beside a black key as its key goes down; the wrist is
     left alone (it carries the other fingers). SMOOTH_NUDGE_ROUNDS rounds, each checking
     again."""
     from scipy.interpolate import make_interp_spline
@@ -2107,7 +2109,7 @@ def _nudge_out(traj: HandTrajectory, t, out, ik, qb, P, points, rep: "_Repair",
                 step = _nudge_step((dq[near_, 1:] - dq[near_, :1]) / SMOOTH_NUDGE_FD,
                                    dq[near_, 0], q0[k, ik[cols]], arm.lo[ik[cols]],
                                    arm.hi[ik[cols]], rw[near_], tipj)
-                if step is None or (keep_tip and np.max(np.abs(tipj @ step)) > 6 * SMOOTH_NUDGE_TIP_MM):
+                if step is None or (keep_tip and np.max(np.abs(tipj @ step)) > SMOOTH_NUDGE_TIP_DROP_MM):
                     continue            # (the tip cannot be kept: left as it is)
                 out[:, cols] += bump[:, None] * step[None, :]
                 changed |= bump > 0
