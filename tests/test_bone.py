@@ -150,7 +150,6 @@ def test_ik_segment_floor_ramps_up_to_the_black_keys():
     assert seg_floor_ik(c.x0 + 0.25, 30.0, *ka, wm, 60, 59) < c.z1 - 20.0   # both played
 
 
-
 def test_ik_segment_rows_carry_the_floors_slope():
     """The hand IK's segment residual takes the floor's slope where it ramps (a DIP low in
     front of a black key may move forward off the ramp, not only up), none on a flat
@@ -760,3 +759,44 @@ def test_hand_ik_holds_a_striking_dip_out_of_the_next_key(monkeypatch):
     soft = dip_depth()
     assert soft > 1.0            # the DIP more than 1 mm inside D4 (the measure's event)
     assert firm < 0.5 and firm < soft - 0.5
+
+
+def test_nudge_sees_a_black_keys_front_face_and_the_whole_bump():
+    """The nudge (`_nudge_out`) measures a finger point at a black key by its distance to
+    the key box's nearest face (`_Repair.face_depths`): continuous as a DIP passes the
+    front face below the top (the height under it jumps there, which a finite-difference
+    gradient cannot see), > 0 exactly where the point is inside; and its step
+    (`_nudge_step` with rows) puts every moment of the bump out, where the step of the
+    deepest moment alone takes another into the key."""
+    from pianocg_plugins.bone_solver import trajectory as tr
+    ka = (*tr.key_arrays(), tr.white_midis())
+    kx0, kx1, ky0, ktop, kblack, _ = ka
+    b = 78 - 21
+    assert kblack[b]
+    rep = tr._Repair.__new__(tr._Repair)
+    rep.ka = ka
+    y = np.arange(ky0[b] - 10.0, ky0[b] + 5.0, 0.05)
+    pts = np.stack([np.full(len(y), 0.5 * (kx0[b] + kx1[b])), y,
+                    np.full(len(y), ktop[b] - 6.0)], axis=1)
+    own = np.full((len(y), 2), -1, dtype=np.int64)
+    height = rep._deepest([pts], own)
+    face = rep.face_depths([pts], own)
+    assert np.max(np.abs(np.diff(height))) > 5.0          # the height under it jumps
+    assert np.max(np.abs(np.diff(face))) < 0.051          # the distance to the face does not
+    inside = height > 0.0                                 # (in the grown box, under the black top)
+    assert np.array_equal(face > 0, inside)
+    assert np.allclose(face[inside], np.minimum(y[inside] - (ky0[b] - tr.SEG_GROW_MM), 6.0))
+    # two moments of a bump: the deepest (1 mm in) and one 1 mm out that the deepest's own
+    # step would push 0.6 mm in
+    g = np.array([[1.0, -10.0], [-10.0, 10.0]])
+    d = np.array([1.0, -1.0])
+    q, lo, hi = np.zeros(2), np.full(2, -1.0), np.full(2, 1.0)
+    one = tr._nudge_step(g[0], d[0], q, lo, hi)
+    assert d[1] + g[1] @ one > 0.0
+    both = tr._nudge_step(g, d, q, lo, hi, np.ones(2))
+    assert np.all(d + g @ both <= -tr.SMOOTH_NUDGE_MARGIN_MM + 1e-3)
+    # the tip kept (its Jacobian rows): the point still comes out, the tip stays
+    tip = np.array([[1.0, 1.0], [0.0, 0.0], [0.0, 0.0]])
+    kept = tr._nudge_step(g[0], d[0], q, lo, hi, None, tip)
+    assert abs(tip[0] @ kept) <= tr.SMOOTH_NUDGE_TIP_MM + 1e-3
+    assert d[0] + g[0] @ kept <= -tr.SMOOTH_NUDGE_MARGIN_MM + 1e-3
