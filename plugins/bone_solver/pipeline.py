@@ -76,9 +76,9 @@ def _with_blas_limited(fn):
         return fn()
 
 
-def _others_running(samples: int = 3, gap_s: float = 0.004) -> int | None:
+def _others_running(samples: int = 3, gap_s: float = 0.001) -> int | None:
     """Runnable threads of the whole machine other than this one (Linux), or None: the
-    least of a few looks a few ms apart (a busy process is runnable in every look, a
+    least of a few looks a millisecond apart (a busy process is runnable in every look, a
     passing one in few)."""
     seen = []
     try:
