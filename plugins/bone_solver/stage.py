@@ -45,7 +45,7 @@ class BoneSolver(Stage):
 
     name = "bone_solver"
     title = "Bone model: animate the fingered score"
-    version = "6"
+    version = "7"
     inputs = ("score", "fingering")
     outputs = ("animation", "markers")
     Params = BoneSolverParams
