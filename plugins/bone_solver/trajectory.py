@@ -737,6 +737,37 @@ def seg_depths(pts, ex, kx0, kx1, ky0, ktop, kblack, wmidi):
     return out
 
 
+@njit(cache=True, nogil=True)
+def finger_depths(P, tip, dip, pip, own, kx0, kx1, ky0, ktop, kblack, wmidi):
+    """`seg_depths` of one finger's four segment points (`finger_points`: the tip, the
+    middle of the distal segment, the DIP and the PIP joint), the deepest of them per
+    row, read straight from the joint positions P (n, J, 3) (keys own[i, 0], own[i, 1]
+    open): the repair's test of every grid sample and midpoint, in one pass instead of
+    four point copies and four calls."""
+    n = P.shape[0]
+    out = np.empty(n)
+    for i in range(n):
+        best = -1e3
+        for p in range(4):
+            if p == 0:
+                x, y, z = P[i, tip, 0], P[i, tip, 1], P[i, tip, 2]
+            elif p == 1:
+                x = 0.5 * (P[i, tip, 0] + P[i, dip, 0])
+                y = 0.5 * (P[i, tip, 1] + P[i, dip, 1])
+                z = 0.5 * (P[i, tip, 2] + P[i, dip, 2])
+            elif p == 2:
+                x, y, z = P[i, dip, 0], P[i, dip, 1], P[i, dip, 2]
+            else:
+                x, y, z = P[i, pip, 0], P[i, pip, 1], P[i, pip, 2]
+            fl = seg_floor(x, y, kx0, kx1, ky0, ktop, kblack, wmidi, own[i, 0], own[i, 1])
+            if fl > -100.0:
+                d = fl - SEG_CLEAR_MM - z
+                if d > best:
+                    best = d
+        out[i] = best
+    return out
+
+
 @njit(cache=True, inline="always")
 def _seg_point(P, parents, tip, p, out):
     """Point p (0 DIP, 1 distal middle, 2 PIP, 3 tip) of the finger ending at joint `tip`; returns
@@ -1910,7 +1941,7 @@ def smooth_hand(traj: HandTrajectory, t_end: float, rate: float = SMOOTH_RATE_HZ
     # two grid samples, that finger's segment clearance is strengthened (`_Repair`) and the
     # IK solved again over that window, then smoothed again
     rep = _Repair(traj, t, ka)
-    dm = [rep.depths(points(Pi, f), f) for f in range(5)]
+    dm = [rep.depths(Pi, f) for f in range(5)]
     P = Pi                 # the smoothed motion's joint positions, updated where it moves
     out_prev = None
     for rnd in range(SMOOTH_ROUNDS + REPAIR_ROUNDS):
@@ -1950,7 +1981,7 @@ def smooth_hand(traj: HandTrajectory, t_end: float, rate: float = SMOOTH_RATE_HZ
                 for p, e, d_ik in zip(points(Pr, f), ex[f], di[f]):
                     ds = seg_depths(np.ascontiguousarray(p), np.ascontiguousarray(e[r]), *ka)
                     bad[r] |= (ds > 0.5) & (ds > d_ik[r] + 0.5)
-            inside = rep.depths(points(Pr, f), f, r) > REPAIR_TOL_MM
+            inside = rep.depths(Pr, f, r) > REPAIR_TOL_MM
             inside_at[r, f] = inside
             # inside where the IK put it, or between two grid samples (which the IK does
             # not see): a stronger clearance (black keys grown) in the IK there
@@ -1975,7 +2006,7 @@ def smooth_hand(traj: HandTrajectory, t_end: float, rate: float = SMOOTH_RATE_HZ
                 for f in range(5):
                     for d_ik, p, e in zip(di[f], points(Pn, f), ex[f]):
                         d_ik[rows] = seg_depths(np.ascontiguousarray(p), e[rows], *ka)
-                    dm[f][rows] = rep.depths(points(Pn, f), f, rows)
+                    dm[f][rows] = rep.depths(Pn, f, rows)
                 todo = set(range(-1, 5))
         if not todo:
             break
@@ -2043,7 +2074,7 @@ def _nudge_out(traj: HandTrajectory, t, out, ik, qb, P, points, rep: "_Repair",
             low[:, f] = np.min(np.stack([p[:, 2] for p in pts]), axis=0) < BLACK_HEIGHT + 4.0
             r = np.flatnonzero(low[:, f])
             if len(r):
-                dg[r, f] = rep.depths([np.ascontiguousarray(p[r]) for p in pts], f, r)
+                dg[r, f] = rep.depths(P[r], f, r)
         dmid = np.zeros((n, 5))
         lw = low.any(axis=1)
         cand = np.flatnonzero(lw[:-1] | lw[1:])
@@ -2247,14 +2278,15 @@ class _Repair:
         qm = self.qbm[cand].copy()
         qm[:, ik] = np.clip(qm[:, ik] + sp(self.tm[cand]), arm.lo[ik], arm.hi[ik])
         Pm = self.traj.kin.points(qm)
-        return np.stack([self._deepest(points(Pm, f), np.ascontiguousarray(self.own_m[f][cand]))
+        return np.stack([self._deepest(Pm, f, np.ascontiguousarray(self.own_m[f][cand]))
                          for f in range(5)], axis=1)
 
-    def depths(self, pts, f: int, rows=None) -> np.ndarray:
-        """Deepest of the points `pts` (each (n, 3)) of finger f below the key top under it
-        (keys at rest, black boxes grown by SEG_GROW_MM), its engaged key excluded."""
+    def depths(self, P, f: int, rows=None) -> np.ndarray:
+        """Deepest of finger f's segment points (joint positions P (n, J, 3), the grid
+        samples `rows`) below the key top under each (keys at rest, black boxes grown by
+        SEG_GROW_MM), its engaged key excluded."""
         own = self.own[f] if rows is None else np.ascontiguousarray(self.own[f][rows])
-        return self._deepest(pts, own)
+        return self._deepest(P, f, own)
 
     def face_depths(self, pts, own: np.ndarray) -> np.ndarray:
         """The depth the nudge lifts (`_nudge_out`): the deepest of the points `pts` as in
@@ -2286,9 +2318,14 @@ class _Repair:
             best = d if best is None else np.maximum(best, d)
         return best
 
-    def _deepest(self, pts, own: np.ndarray) -> np.ndarray:
-        """The deepest of the points `pts` below the key top under each, keys `own` open."""
-        return np.max([seg_depths(np.ascontiguousarray(p), own, *self.ka) for p in pts], axis=0)
+    def _deepest(self, P, f: int, own: np.ndarray) -> np.ndarray:
+        """The deepest of finger f's segment points (joint positions P) below the key top
+        under each, keys `own` open (`finger_depths`)."""
+        arm = self.traj.arm
+        tip = int(arm.tips[f])
+        dip = int(arm.parents[tip])
+        return finger_depths(np.ascontiguousarray(P), tip, dip, int(arm.parents[dip]), own,
+                             *self.ka)
 
     def boost_and_solve(self, fix: np.ndarray) -> np.ndarray:
         """Raise the level where `fix` (n, 5); set the trajectory's boost; returns the grid
