@@ -779,7 +779,7 @@ def test_nudge_sees_a_black_keys_front_face_and_the_whole_bump():
     pts = np.stack([np.full(len(y), 0.5 * (kx0[b] + kx1[b])), y,
                     np.full(len(y), ktop[b] - 6.0)], axis=1)
     own = np.full((len(y), 2), -1, dtype=np.int64)
-    height = rep._deepest([pts], own)
+    height = tr.seg_depths(np.ascontiguousarray(pts), own, *ka)   # (the repair's test)
     face = rep.face_depths([pts], own)
     assert np.max(np.abs(np.diff(height))) > 5.0          # the height under it jumps
     assert np.max(np.abs(np.diff(face))) < 0.051          # the distance to the face does not
@@ -800,3 +800,27 @@ def test_nudge_sees_a_black_keys_front_face_and_the_whole_bump():
     kept = tr._nudge_step(g[0], d[0], q, lo, hi, None, tip)
     assert abs(tip[0] @ kept) <= tr.SMOOTH_NUDGE_TIP_MM + 1e-3
     assert d[0] + g[0] @ kept <= -tr.SMOOTH_NUDGE_MARGIN_MM + 1e-3
+
+
+def test_finger_depths_is_the_deepest_of_the_four_segment_points():
+    """The repair's one-pass depth test (`finger_depths`) gives exactly the deepest of
+    `seg_depths` over the finger's four points (`finger_points`), its own keys open."""
+    from pianocg_plugins.bone_solver import trajectory as tr
+    from pianocg_plugins.bone_solver.anatomy import build_arm
+
+    arm = build_arm("R", "medium")
+    ka = (*tr.key_arrays(), tr.white_midis())
+    rng = np.random.default_rng(5)
+    n, J = 4000, len(arm.parents)
+    P = np.stack([rng.uniform(500.0, 800.0, (n, J)), rng.uniform(-5.0, 155.0, (n, J)),
+                  rng.uniform(-12.0, 30.0, (n, J))], axis=2)
+    own = np.stack([rng.integers(55, 80, n), np.full(n, -1)], axis=1).astype(np.int64)
+    for f in range(5):
+        pts = tr.finger_points(arm, P, f)
+        ref = np.max([tr.seg_depths(np.ascontiguousarray(pts[k]), own, *ka)
+                      for k in tr.SEGMENT_POINTS], axis=0)
+        tip = int(arm.tips[f])
+        dip = int(arm.parents[tip])
+        got = tr.finger_depths(P, tip, dip, int(arm.parents[dip]), own, *ka)
+        assert np.array_equal(got, ref)
+        assert (got > 0).any() and (got < 0).any()
