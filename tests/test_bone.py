@@ -804,7 +804,8 @@ def test_nudge_sees_a_black_keys_front_face_and_the_whole_bump():
 
 def test_finger_depths_is_the_deepest_of_the_four_segment_points():
     """The repair's one-pass depth test (`finger_depths`) gives exactly the deepest of
-    `seg_depths` over the finger's four points (`finger_points`), its own keys open."""
+    `seg_depths` over the finger's four points (`finger_points`), its own keys open,
+    wherever a point is inside a key (a finger above every key top: clear, −1e3)."""
     from pianocg_plugins.bone_solver import trajectory as tr
     from pianocg_plugins.bone_solver.anatomy import build_arm
 
@@ -822,5 +823,8 @@ def test_finger_depths_is_the_deepest_of_the_four_segment_points():
         tip = int(arm.tips[f])
         dip = int(arm.parents[tip])
         got = tr.finger_depths(P, tip, dip, int(arm.parents[dip]), own, *ka)
-        assert np.array_equal(got, ref)
-        assert (got > 0).any() and (got < 0).any()
+        assert np.array_equal(np.maximum(got, 0.0), np.maximum(ref, 0.0))
+        # (the distal middle lies between the tip and the DIP: never lower than both)
+        high = P[:, [tip, dip, int(arm.parents[dip])], 2].min(axis=1) >= ka[3].max()
+        assert high.any() and np.all(got[high] == -1e3)
+        assert (got > 0).any()

@@ -743,9 +743,12 @@ def finger_depths(P, tip, dip, pip, own, kx0, kx1, ky0, ktop, kblack, wmidi):
     middle of the distal segment, the DIP and the PIP joint), the deepest of them per
     row, read straight from the joint positions P (n, J, 3) (keys own[i, 0], own[i, 1]
     open): the repair's test of every grid sample and midpoint, in one pass instead of
-    four point copies and four calls."""
+    four point copies and four calls. Only depths > 0 are exact: a point above the
+    highest key top is taken as clear (−1e3) without a look at the keys under it (every
+    caller asks only whether a point is inside, and by how much)."""
     n = P.shape[0]
     out = np.empty(n)
+    zmax = ktop.max()
     for i in range(n):
         best = -1e3
         for p in range(4):
@@ -759,6 +762,8 @@ def finger_depths(P, tip, dip, pip, own, kx0, kx1, ky0, ktop, kblack, wmidi):
                 x, y, z = P[i, dip, 0], P[i, dip, 1], P[i, dip, 2]
             else:
                 x, y, z = P[i, pip, 0], P[i, pip, 1], P[i, pip, 2]
+            if z >= zmax:
+                continue
             fl = seg_floor(x, y, kx0, kx1, ky0, ktop, kblack, wmidi, own[i, 0], own[i, 1])
             if fl > -100.0:
                 d = fl - SEG_CLEAR_MM - z
