@@ -812,11 +812,12 @@ def _solve_one(arm, kin, kf, st, surf, args, bounds, q_prev, wp, starts=None,
                  arm.relaxed, arm.posture_scale, st.w_post, st.w_grav,
                  st.w_seg * (st.seg_stiff if stiff else 1.0), st.seg_margin_mm)
         xg, _ = ik_gauss_newton(x0, lo, hi, st.gn_iters, *args, *extra, *arch_args)
+        # the objective and its arguments chosen once, not in each of its many calls
+        obj, obj_args = ((arch_objective, (*args, *extra, *arch_args)) if use_arch
+                         else (ik_objective, (*args, *extra)))
 
         def fun(q):
-            if use_arch:
-                return arch_objective(q, *args, *extra, *arch_args)
-            return ik_objective(q, *args, *extra)
+            return obj(q, *obj_args)
         return minimize_lbfgsb(fun, xg, lo, hi, maxiter=st.maxiter, ftol=1e-9, gtol=1e-6)
 
     def from_start(x0, w_clear=w_clear, wp=wp):
