@@ -1880,6 +1880,17 @@ def _clamp_base(traj: HandTrajectory, qb: np.ndarray, col: np.ndarray) -> np.nda
     return qb
 
 
+def _smoothed_points(traj: HandTrajectory, qb: np.ndarray, out: np.ndarray, ik: np.ndarray,
+                     r: np.ndarray) -> np.ndarray:
+    """Joint positions (len(r), J, 3) of the smoothed motion at the grid rows r: the base qb
+    with the smoothed deviations `out` in the IK's columns `ik`, clamped as `q` clamps them
+    (what `smooth_hand`'s checks and the nudge test)."""
+    arm = traj.arm
+    qs = qb[r]
+    qs[:, ik] = np.clip(qs[:, ik] + out[r], arm.lo[ik], arm.hi[ik])
+    return traj.kin.points(qs)
+
+
 def _soft_mask(m: np.ndarray, n: int) -> np.ndarray:
     """A boolean mask eroded by n samples and ramped smoothly (two box filters of n) back
     up: 0 wherever m is False, 1 well inside its True runs, no step between."""
@@ -1974,9 +1985,7 @@ def smooth_hand(traj: HandTrajectory, t_end: float, rate: float = SMOOTH_RATE_HZ
             np.any(np.abs(out - out_prev) > 1e-7, axis=1)
         out_prev = out.copy()
         r = np.flatnonzero(moved)
-        qs = qb[r]
-        qs[:, ik] = np.clip(qs[:, ik] + out[r], arm.lo[ik], arm.hi[ik])
-        Pr = traj.kin.points(qs)
+        Pr = _smoothed_points(traj, qb, out, ik, r)
         P[r] = Pr
         todo = set()
         fix = np.zeros((len(t), 5), bool)
@@ -2018,9 +2027,7 @@ def smooth_hand(traj: HandTrajectory, t_end: float, rate: float = SMOOTH_RATE_HZ
     if out_prev is not None:       # the last smoothing round's changes (not checked above)
         r = np.flatnonzero(np.any(np.abs(out - out_prev) > 1e-7, axis=1))
         if len(r):
-            qs = qb[r]
-            qs[:, ik] = np.clip(qs[:, ik] + out[r], arm.lo[ik], arm.hi[ik])
-            P[r] = traj.kin.points(qs)
+            P[r] = _smoothed_points(traj, qb, out, ik, r)
     _nudge_out(traj, t, out, ik, qb, P, points, rep, owner)
     traj.smooth = (make_interp_spline(t, out, k=3), col)
 
@@ -2159,9 +2166,7 @@ def _nudge_out(traj: HandTrajectory, t, out, ik, qb, P, points, rep: "_Repair",
         if not changed.any():
             break
         r = rows[changed]
-        qs = qb[r]
-        qs[:, ik] = np.clip(qs[:, ik] + out[r], arm.lo[ik], arm.hi[ik])
-        P[r] = traj.kin.points(qs)
+        P[r] = _smoothed_points(traj, qb, out, ik, r)
 
 
 def _nudge_step(g: np.ndarray, depth, q: np.ndarray, lo: np.ndarray,
