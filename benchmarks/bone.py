@@ -65,21 +65,30 @@ def pieces(quick: bool):
     return out + performed
 
 
+def _cpu() -> float:
+    """CPU seconds of this process and of its finished children (the hands' processes)."""
+    import resource
+
+    ch = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time() + ch.ru_utime + ch.ru_stime
+
+
 def main() -> int:
     from pianocg_plugins.bone_solver.evaluate import summary
     from pianocg_plugins.bone_solver.pipeline import animate
 
     quick = "--quick" in sys.argv
-    # warm the compiled kernels once (numba caches them on disk too)
+    # warm the compiled kernels once (numba caches them on disk too); loaded in this process,
+    # they are inherited by the processes the hands are then solved in
     from pianocg_plugins.bone_solver.exercises import scale_arpeggio_exercise
 
     s, f = scale_arpeggio_exercise()
     animate(s.truncated(6), type(f)([n for n in f.notes if n.event < 6]))
     all_ok = True
     for name, score, fing, how in pieces(quick):
-        t0, c0 = time.perf_counter(), time.process_time()
+        t0, c0 = time.perf_counter(), _cpu()
         anim = animate(score, fing)
-        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        wall, cpu = time.perf_counter() - t0, _cpu() - c0
         rep = summary(anim, with_baseline=True)
         music = float(anim.times[-1])
         rows = rep["keystrokes"]
@@ -90,14 +99,15 @@ def main() -> int:
         print(f"\n== {name}  ({how}; {len(score.events)} events, {len(rows)} keystrokes, "
               f"{music:.1f} s of motion)")
         print(f"  solve time            {wall:7.2f} s   = {wall / music:.3f} x music time "
-              f"(target <= 0.100; CPU {cpu:.2f} s)")
+              f"(target <= 0.100; CPU {cpu:.2f} s, hands' processes included)")
         hc = anim.hand_cpu_s
         split = "; ".join(f"{'RL'[h]} keyframes {hc[h]['keyframes']:.2f} + trajectory "
                           f"{hc[h]['trajectory']:.2f}" for h in sorted(hc) if hc[h])
+        how_par = {"process": "2 processes", "thread": "2 threads"}.get(anim.parallel, "1 thread")
         busy = ("" if anim.others_running is None else
                 f" ({anim.others_running} other runnable threads on the machine at the start)")
         print(f"  solve split (CPU s)   {split}; hands {anim.stage_s['hands']:.2f} s wall with "
-              f"{anim.workers} thread{'s' if anim.workers > 1 else ''}{busy}, sampling "
+              f"{how_par}{busy}, sampling "
               f"{anim.stage_s['sample']:.2f} s")
         print(f"  unreachable           {len(rows) - len(ok_rows):7d}   "
               + "; ".join(sorted({r['unreachable'] for r in rows if r.get('unreachable')})[:3]))

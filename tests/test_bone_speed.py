@@ -1,7 +1,8 @@
 """Bone solver speed work must not change the motion: the two hands solved in two threads
-give exactly the sequential result (from the main thread and from a worker thread, as
-the app calls it), progress still rises to the end and cancels, and the direct L-BFGS-B
-loop gives scipy's iterates bit for bit. (No test of wall time: the benchmark prints it.)"""
+(from the main thread and from a worker thread, as the app calls it) or in two forked
+processes give exactly the sequential result, progress still rises to the end and
+cancels, a hand's error reaches the caller, and the direct L-BFGS-B loop gives scipy's
+iterates bit for bit. (No test of wall time: the benchmark prints it.)"""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ import threading
 import numpy as np
 import pytest
 
-from workbench.errors import Cancelled
+from workbench.errors import Cancelled, InputError
 from workbench.model import Fingering
 from workbench.stages import Progress
 
@@ -19,7 +20,8 @@ from pianocg_plugins.bone_solver.anatomy import build_arm
 from pianocg_plugins.bone_solver.exercises import scale_arpeggio_exercise
 from pianocg_plugins.bone_solver.keyframes import KeyboardSurface
 from pianocg_plugins.bone_solver.kinematics import Kinematics, ik_objective
-from pianocg_plugins.bone_solver.pipeline import animate, default_workers
+from pianocg_plugins.bone_solver import pipeline
+from pianocg_plugins.bone_solver.pipeline import animate, default_workers, fork_safe
 
 
 def _short(n_events=12):
@@ -70,6 +72,91 @@ def test_two_threads_from_a_worker_thread(short_pair):
     t.join(120)
     assert "error" not in out and "anim" in out
     _same(seq, out["anim"])
+
+
+def _need_fork():
+    # pytest runs tests in its main thread; a test that left a thread running would make
+    # fork unsafe, which is a fault of that test
+    assert fork_safe(), f"threads alive: {threading.enumerate()}"
+
+
+def test_two_processes_give_the_sequential_motion(short_pair):
+    _need_fork()
+    score, fing, seq = short_pair
+    par = animate(score, fing, workers=2, parallel="process")
+    assert par.parallel == "process" and seq.parallel == "none"
+    _same(seq, par)
+    assert set(par.hand_cpu_s) == {0, 1}
+    assert all(v["keyframes"] > 0 and v["trajectory"] > 0 for v in par.hand_cpu_s.values())
+    # the solve refers to the strikes the animation lists (sent back as one), not copies
+    ids = {id(s) for s in par.strikes}
+    for hs in par.hands.values():
+        for kf in hs.frames:
+            assert all(id(s) in ids for s in kf.strikes.values())
+        for es in hs.traj.engagements.values():
+            assert all(id(e.strike) in ids for e in es)
+
+
+def test_processes_by_default_once_solved_here(short_pair):
+    """After a solve in this process (kernels loaded here), two workers fork; from a
+    worker thread (the app) they are threads."""
+    _need_fork()
+    score, fing, seq = short_pair
+    assert animate(score, fing, workers=2).parallel == "process"
+    out = {}
+    t = threading.Thread(target=lambda: out.setdefault("a", animate(score, fing, workers=2)))
+    t.start()
+    t.join(120)
+    assert out["a"].parallel == "thread"
+    _same(seq, out["a"])
+    out2 = {}
+
+    def job():
+        try:
+            animate(score, fing, workers=2, parallel="process")
+        except RuntimeError as e:
+            out2["e"] = e
+    t = threading.Thread(target=job)
+    t.start()
+    t.join(120)
+    assert "fork is unsafe" in str(out2.get("e"))
+
+
+def test_a_hands_error_in_its_process_reaches_the_caller(monkeypatch):
+    """The child's exception is raised in the caller (bad input keeps its one line), and a
+    child that dies without a word is reported, not waited for."""
+    _need_fork()
+    score, fing = _short(6)
+    real = pipeline.build_hand_trajectory
+
+    def bad(arm, *a, **k):
+        if arm.side == "L":
+            raise InputError("take.txt", "the left hand cannot be played")
+        return real(arm, *a, **k)
+    monkeypatch.setattr(pipeline, "build_hand_trajectory", bad)
+    with pytest.raises(InputError, match="^take.txt: the left hand cannot be played$"):
+        animate(score, fing, workers=2, parallel="process")
+
+    def dies(arm, *a, **k):
+        import os
+        os._exit(3)
+    monkeypatch.setattr(pipeline, "build_hand_trajectory", dies)
+    with pytest.raises(RuntimeError, match="ended without a result"):
+        animate(score, fing, workers=2, parallel="process")
+
+
+def test_processes_report_progress_and_cancel():
+    _need_fork()
+    score, fing = _short(8)
+    seen = []
+    animate(score, fing, workers=2, parallel="process",
+            progress=Progress(lambda f, m: seen.append(f)))
+    assert len(seen) > 3 and seen[-1] == 1.0
+    assert all(b >= a for a, b in zip(seen, seen[1:]))
+    p = Progress(lambda f, m: p.cancel())
+    with pytest.raises(Cancelled):
+        animate(score, fing, workers=2, parallel="process", progress=p)
+    assert fork_safe()          # no child left behind as a thread of ours
 
 
 def test_progress_rises_and_cancel_stops_both_hands():

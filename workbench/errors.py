@@ -16,6 +16,9 @@ class InputError(Exception):
         self.problem = problem
         super().__init__(f"{self.path}: {problem}" if self.path else problem)
 
+    def __reduce__(self):  # (pickled as its two arguments: it crosses process boundaries)
+        return (type(self), (self.path, self.problem))
+
 
 class StageUnavailable(Exception):
     """A stage that is registered but cannot be loaded (not built yet, or broken)."""

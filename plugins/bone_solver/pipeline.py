@@ -4,19 +4,31 @@
 `Animation` holding the per-hand trajectories, the strikes, the sampled `Motion` (one
 skeleton: a fixed torso root, both arms) and the virtual markers `Capture`.
 
-The two hands are solved at the same time, one thread each (`workers=2`, the default
-when two cores are free: `default_workers`): the long compiled kernels release the GIL,
-and the hands share nothing but the strikes list, each hand reading and changing only
-its own strikes, so the result is bit-identical to solving them one after the other
-(`workers=1`, also used on a one-core or busy machine). Threads, not processes:
-`animate` runs in a worker thread of the Qt app, where fork is unsafe.
+The two hands are solved at the same time (`workers=2`, the default when two cores are
+free: `default_workers`). They share nothing but the strikes list, each hand reading and
+changing only its own strikes, so the result is bit-identical to solving them one after
+the other (`workers=1`, also used on a one-core or busy machine). How (`parallel`):
+
+* "process" — each hand in a forked process (`_fork_hands`), its solve and its strikes
+  sent back: no lock between the hands. Much of a hand's solve is short Python steps (the
+  keyframes' L-BFGS-B loop, the plans' set-up), which two threads can only take turns at:
+  on Maple Leaf the two threads lost 1.5 s of 9 to that. Used when fork is safe: from the
+  main thread of a process running no other thread (the command line, the benchmarks);
+  and once this process has solved in-process before, so that the compiled kernels are
+  loaded here and each fork inherits them (the first solve of a process uses threads).
+* "thread" — one thread per hand: the long compiled kernels release the GIL. Used from
+  the Qt app's worker thread, where fork is unsafe.
 """
 
 from __future__ import annotations
 
+import multiprocessing
 import os
+import pickle
+import sys
 import threading
 import time
+import traceback
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
@@ -62,6 +74,7 @@ class Animation:
     hand_cpu_s: dict[int, dict[str, float]] = field(default_factory=dict)
     stage_s: dict[str, float] = field(default_factory=dict)
     workers: int = 1
+    parallel: str = "none"              # how the hands ran: "process", "thread" or "none"
     others_running: int | None = None   # other runnable threads when `workers` was chosen
 
 
@@ -112,16 +125,43 @@ def animate(score: Score, fingering: Fingering, *, rate: float = 120.0, preset: 
             loudness_scale: float = 1.0, multistart: int = 4, iterations: int = 6,
             seed: int = 0, tempo_bpm: float | None = None, anatomy: dict | None = None,
             fingering_path: str | None = None, progress=None,
-            workers: int | None = None) -> Animation:
+            workers: int | None = None, parallel: str | None = None) -> Animation:
     """Solve both hands and sample the motion. `workers`: 1 solves the hands one after
-    the other, 2 at the same time (same result); None: `default_workers()`."""
+    the other, 2 at the same time (same result); None: `default_workers()`. `parallel`
+    (with two workers): "process" or "thread" (see the module's docstring); None: processes
+    where `fork_safe()` and this process has solved before, else threads."""
     others = _others_running() if workers is None else None
     workers = default_workers(others) if workers is None else max(1, min(int(workers), 2))
+    if parallel not in (None, "process", "thread"):
+        raise ValueError(f"parallel: {parallel!r} (process, thread or None)")
+    if workers < 2:
+        mode = "none"
+    elif parallel == "process":
+        if not fork_safe():
+            raise RuntimeError("parallel='process': fork is unsafe here (not the main thread "
+                               "of a single-threaded process, or no fork)")
+        mode = "process"
+    elif parallel == "thread" or not (_SOLVED_HERE and fork_safe()):
+        mode = "thread"
+    else:
+        mode = "process"
     anim = _with_blas_limited(lambda: _animate(
         score, fingering, rate, preset, loudness_scale, multistart, iterations, seed,
-        tempo_bpm, anatomy, fingering_path, progress, workers))
+        tempo_bpm, anatomy, fingering_path, progress, workers, mode))
     anim.others_running = others
     return anim
+
+
+_SOLVED_HERE: list[bool] = []    # non-empty once a hand was solved in this process
+
+
+def fork_safe() -> bool:
+    """Whether the hands may be solved in forked processes: fork exists, and this is the
+    main thread of a process with no other Python thread (a fork copies only the calling
+    thread; a lock another thread held would stay locked in the child)."""
+    return ("fork" in multiprocessing.get_all_start_methods()
+            and threading.current_thread() is threading.main_thread()
+            and threading.active_count() == 1)
 
 
 class _Aborted(Exception):
@@ -168,8 +208,114 @@ def _solve_hand(hand: int, side: str, preset: str, anatomy: dict, strikes: list[
     return HandSolve(arm, kin, frames, traj), unreachable, cpu
 
 
+def _kernels() -> dict:
+    """This plugin's compiled kernels (numba dispatchers), by (module, name)."""
+    from numba.core.dispatcher import Dispatcher
+
+    pkg = __name__.rsplit(".", 1)[0] + "."
+    return {(m, n): o for m, mod in list(sys.modules.items()) if m.startswith(pkg)
+            for n, o in vars(mod).items() if isinstance(o, Dispatcher)}
+
+
+def _hand_child(conn, hand: int, side: str, preset: str, anatomy: dict,
+                strikes: list[Strike], tset: TrajectorySettings) -> None:
+    """One hand's solve in a forked process: sends progress ("progress", f, m), then either
+    ("done", solve, indices and objects of the hand's strikes, kernels compiled here) —
+    one pickle, so the solve refers to those very strike objects — or ("error", exc)."""
+    try:
+        before = {k: set(d.signatures) for k, d in _kernels().items()}
+        last = [-1.0, 0.0]
+
+        def prog(f, m=""):
+            now = time.perf_counter()
+            if f >= 1.0 or f - last[0] >= 0.01 or now - last[1] >= 0.05:
+                last[:] = [f, now]
+                conn.send(("progress", float(f), m))
+        res = _solve_hand(hand, side, preset, anatomy, strikes, tset, prog)
+        own = [i for i, s in enumerate(strikes) if s.hand == hand]
+        new = [(k, sig) for k, d in _kernels().items() for sig in d.signatures
+               if sig not in before.get(k, ())]
+        conn.send(("done", res, own, [strikes[i] for i in own], new))
+    except BaseException as e:  # (sent to the parent, which raises it)
+        tb = traceback.format_exc()
+        try:
+            pickle.loads(pickle.dumps(e))
+        except Exception:
+            e = RuntimeError(f"{type(e).__name__}: {e}")
+        if hasattr(e, "add_note"):
+            e.add_note(f"(in the {side} hand's solve process)\n{tb}")
+        try:
+            conn.send(("error", e))
+        except Exception:
+            conn.send(("error", RuntimeError(f"{type(e).__name__}: {e}")))
+    finally:
+        conn.close()
+
+
+def _fork_hands(sides, preset: str, anatomy: dict, strikes: list[Strike],
+                tset: TrajectorySettings, hp: _HandProgress):
+    """Both hands at once, each in a forked process (see the module's docstring). The
+    hands' strikes in `strikes` are replaced by the solved ones (changed in place);
+    returns the hands' results in `sides` order and {id(old strike): new strike}."""
+    from multiprocessing.connection import wait
+
+    ctx = multiprocessing.get_context("fork")
+    kids = []
+    try:
+        for hand, side in sides:
+            rd, wr = ctx.Pipe(duplex=False)
+            p = ctx.Process(target=_hand_child, args=(wr, hand, side, preset, anatomy, strikes,
+                                                      tset), daemon=True,
+                            name=f"bone-hand-{side}")
+            p.start()
+            wr.close()
+            kids.append((hand, p, rd))
+        reports = {hand: hp.hand(hand) for hand, _, _ in kids}
+        done: dict[int, tuple] = {}
+        open_ = {rd: (hand, p) for hand, p, rd in kids}
+        while open_:
+            for rd in wait(list(open_)):
+                hand, p = open_[rd]
+                try:
+                    msg = rd.recv()
+                except EOFError:
+                    p.join()
+                    raise RuntimeError(f"the {'RL'[hand]} hand's solve process ended without "
+                                       f"a result (exit code {p.exitcode})") from None
+                if msg[0] == "progress":
+                    reports[hand](msg[1], msg[2])
+                    continue
+                del open_[rd]
+                if msg[0] == "error":
+                    raise msg[1]
+                done[hand] = msg[1:]
+    finally:
+        for _, p, rd in kids:
+            if p.is_alive():
+                p.terminate()
+            p.join()
+            rd.close()
+    swapped: dict[int, Strike] = {}
+    compiled = _kernels()
+    out = []
+    for hand, _ in sides:
+        res, own, mine, new = done[hand]
+        for i, s in zip(own, mine):
+            swapped[id(strikes[i])] = s
+            strikes[i] = s
+        # a kernel the child had to compile or load: loaded here too, for the next forks
+        for k, sig in new:
+            if k in compiled and sig not in compiled[k].signatures:
+                try:
+                    compiled[k].compile(sig)
+                except Exception:  # pragma: no cover  (only a head start, never needed)
+                    pass
+        out.append(res)
+    return out, swapped
+
+
 def _animate(score, fingering, rate, preset, loudness_scale, multistart, iterations, seed,
-             tempo_bpm, anatomy, fingering_path, progress, workers=1) -> Animation:
+             tempo_bpm, anatomy, fingering_path, progress, workers=1, mode="none") -> Animation:
     t0 = time.perf_counter()
     prog = progress or (lambda f, m="": None)
     anatomy = anatomy or load_anatomy()
@@ -186,7 +332,11 @@ def _animate(score, fingering, rate, preset, loudness_scale, multistart, iterati
     tset = TrajectorySettings(multistart=multistart, iterations=iterations, seed=seed)
     sides = ((0, "R"), (1, "L"))
     th = time.perf_counter()
-    if workers >= 2:
+    if mode == "process":
+        solved, swapped = _fork_hands(sides, preset, anatomy, strikes, tset,
+                                      _HandProgress(prog, 0.0, 0.98))
+        unreachable = [swapped.get(id(s), s) for s in unreachable]
+    elif mode == "thread":
         hp = _HandProgress(prog, 0.0, 0.98)
 
         def run(hand, side):
@@ -207,6 +357,8 @@ def _animate(score, fingering, rate, preset, loudness_scale, multistart, iterati
         solved = [_solve_hand(hand, side, preset, anatomy, strikes, tset,
                               (lambda lo: lambda f, m="": prog(lo + 0.5 * f, m))(0.5 * hand))
                   for hand, side in sides]
+    if mode != "process":
+        _SOLVED_HERE.append(True)
     hand_cpu = {}
     for (hand, _), (hs, unr, cpu) in zip(sides, solved):
         hands[hand] = hs
@@ -220,7 +372,7 @@ def _animate(score, fingering, rate, preset, loudness_scale, multistart, iterati
     ts = time.perf_counter()
     _sample(anim, workers)
     anim.solve_s = time.perf_counter() - t0
-    anim.hand_cpu_s, anim.workers = hand_cpu, workers
+    anim.hand_cpu_s, anim.workers, anim.parallel = hand_cpu, workers, mode
     anim.stage_s = {"hands": t_hands, "sample": time.perf_counter() - ts}
     prog(1.0, "done")
     return anim
