@@ -170,6 +170,32 @@ def test_progress_rises_and_cancel_stops_both_hands():
         animate(score, fing, workers=2, progress=p)
 
 
+def test_own_busy_threads_are_not_other_load():
+    """The machine's load seen by `default_workers` leaves out this process's own threads
+    (BLAS's, started afresh and spinning after the hands' forks, once made every other
+    solve run on one thread)."""
+    import hashlib
+    import time
+
+    stop = threading.Event()
+
+    def spin():                      # hashing a large buffer runs without the GIL
+        data = b"x" * (32 << 20)
+        while not stop.is_set():
+            hashlib.sha256(data)
+    ts = [threading.Thread(target=spin) for _ in range(2)]
+    for t in ts:
+        t.start()
+    try:
+        time.sleep(0.2)
+        assert pipeline._own_running() >= 3
+    finally:
+        stop.set()
+        for t in ts:
+            t.join()
+    assert pipeline._own_running() >= 1
+
+
 def test_default_workers_need_two_free_cores():
     import os
     assert default_workers() in (1, 2)

@@ -89,17 +89,32 @@ def _with_blas_limited(fn):
         return fn()
 
 
+def _own_running() -> int:
+    """Runnable threads of this process (Linux; this one included). After the hands'
+    forks, BLAS's worker threads here are started afresh and spin a moment: ours, not
+    another program's load."""
+    n = 0
+    for tid in os.listdir("/proc/self/task"):
+        try:
+            with open(f"/proc/self/task/{tid}/stat") as f:
+                n += f.read().rsplit(")", 1)[1].split()[0] == "R"
+        except (OSError, IndexError):  # (a thread that just ended)
+            pass
+    return max(n, 1)
+
+
 def _others_running(samples: int = 3, gap_s: float = 0.001) -> int | None:
-    """Runnable threads of the whole machine other than this one (Linux), or None: the
-    least of a few looks a millisecond apart (a busy process is runnable in every look, a
-    passing one in few)."""
+    """Runnable threads of the whole machine other than this process's (Linux), or None:
+    the least of a few looks a millisecond apart (a busy process is runnable in every look,
+    a passing one in few)."""
     seen = []
     try:
         for i in range(samples):
             if i:
                 time.sleep(gap_s)
             with open("/proc/loadavg") as f:
-                seen.append(max(int(f.read().split()[3].split("/")[0]) - 1, 0))
+                running = int(f.read().split()[3].split("/")[0])
+            seen.append(max(running - _own_running(), 0))
     except (OSError, ValueError, IndexError):  # pragma: no cover  (not Linux)
         return None
     return min(seen)
