@@ -405,6 +405,52 @@ def test_unreachable_keystroke_is_reported_and_rest_played():
     assert max(r["error_mm"] for r in rows) <= 2.0
 
 
+def test_unison_is_one_keystroke():
+    """Two notes of one event on one key (two voices in unison; both hands' staves on the
+    same note) are played as one keystroke: none is unreachable, the key is struck once,
+    as loud as the louder and held as long as the longer note, and the merged note's
+    report row is its keystroke's."""
+    from workbench.model import FingeredNote
+
+    score, fing = _short(10)
+    notes = list(score.notes)
+    ev = {e.index: e for e in score.events}
+    rh4 = next(n for n in ev[4].notes if n.hand == 0)
+    rh6 = next(n for n in ev[6].notes if n.hand == 0)
+    extra = [Note(pitch=rh4.pitch, hand=0, position=rh4.position, duration=0.75, velocity=110,
+                  id=900),
+             Note(pitch=rh6.pitch, hand=1, position=rh6.position, duration=0.25, velocity=80,
+                  id=901)]
+    s2 = Score(group_events(notes + extra), tempo_bpm=score.tempo_bpm)
+    fn = []
+    for e in s2.events:
+        for n in sorted(e.notes, key=lambda n: (n.pitch, n.hand)):
+            src = next(f for f in fing.notes if f.pitch == n.pitch and f.event == e.index)
+            if n.id == 901:             # the left hand's thumb on the right hand's note
+                src = replace(src, channel=1, finger=-1, finger_text="-1")
+            fn.append(replace(src, id=len(fn), event=e.index))
+    anim = animate(s2, Fingering(fn))
+    assert not anim.unreachable
+    dup = [s for s in anim.strikes if s.unison_of >= 0]
+    assert len(dup) == 2
+    by_note = {s.note: s for s in anim.strikes}
+    for d in dup:
+        p = by_note[d.unison_of]
+        assert p.unison_of < 0 and p.midi == d.midi and p.hand == 0
+        assert (d.hand, d.finger, d.time_s, d.release_s) == (p.hand, p.finger, p.time_s,
+                                                             p.release_s)
+    # the louder and the longer of the two notes on event 4's key
+    p4 = next(s for s in anim.strikes if s.midi == rh4.pitch and s.unison_of < 0
+              and s.event == dup[0].event)
+    assert p4.velocity == 110 and p4.off_s - p4.time_s == pytest.approx(0.75 * 60.0 / 120.0)
+    rows = summary(anim)["keystrokes"]
+    assert len(rows) == len(anim.strikes) and not any(r.get("unreachable") for r in rows)
+    assert max(r["error_mm"] for r in rows) <= 2.0
+    for d in dup:
+        a, b = (next(r for r in rows if r.get("note") == k) for k in (d.note, d.unison_of))
+        assert a["tip_mm"] == b["tip_mm"] and a["unison_of_note"] == d.unison_of
+
+
 def test_animate_command(tmp_path):
     from workbench.cli import main
 

@@ -118,13 +118,16 @@ def keystrokes(anim: Animation, qfun=None) -> list[dict]:
     kb = standard_keyboard()
     out = []
     for s in sorted(anim.strikes, key=lambda s: (s.time_s, s.midi)):
-        row = {"time_s": s.time_s - anim.time_offset_s, "midi": s.midi, "finger": s.finger,
+        row = {"note": s.note, "time_s": s.time_s - anim.time_offset_s, "midi": s.midi,
+               "finger": s.finger,
                "hand": "right" if s.hand == 0 else "left",
                "target_mm": [float(x) for x in s.target],
                "target_speed_m_s": s.speed_m_s, "velocity": s.velocity,
                "on_key": bool(np.all(np.isfinite(s.target)) and
                               kb.key_at(s.target[0], s.target[1]) is not None and
                               kb.key_at(s.target[0], s.target[1]).midi == s.midi)}
+        if s.unison_of >= 0:         # played by another note's keystroke (a unison)
+            row["unison_of_note"] = s.unison_of
         hs = anim.hands[s.hand]
         if hs.traj is None or not np.all(np.isfinite(s.target)):
             row.update(tip_mm=None, error_mm=None, speed_m_s=None, unreachable=s.unreachable)

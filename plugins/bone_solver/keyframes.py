@@ -89,6 +89,7 @@ class Strike:
     target: np.ndarray   # (3,) mm, on the key's top surface
     release_s: float = 0.0   # when the finger lets the key up (set by `plan_releases`)
     unreachable: str = ""    # why the keystroke cannot be played, if so
+    unison_of: int = -1      # the note whose keystroke plays this one's key (`merge_unisons`)
 
 
 @dataclass
@@ -157,7 +158,39 @@ def strikes_from(score: Score, fingering: Fingering, tempo_bpm: float | None = N
                           time_s=t, off_s=t + max(dur, 0.02), velocity=vel,
                           speed_m_s=speed_from_velocity(vel, loudness_scale), target=target,
                           unreachable=why))
+    merge_unisons(out)
     return out
+
+
+def merge_unisons(strikes: list[Strike]) -> None:
+    """Notes of one score event on one key — two voices in unison, or both hands' staves
+    on the same note — are one keystroke: a key is struck once. The first of them (the
+    right hand first, then score order) plays it, as loud as the loudest and held as long
+    as the longest; each other one gets `unison_of` (that note's index) and is left out of
+    the solve, then takes its keystroke's hand, finger, time and target (`follow_unisons`).
+    (Solved as two strikes, the second was a finger asked to press its key twice at once.)"""
+    first: dict[tuple[int, int], Strike] = {}
+    for s in sorted(strikes, key=lambda s: (s.event, s.midi, s.hand, s.note)):
+        if s.unreachable:
+            continue
+        p = first.setdefault((s.event, s.midi), s)
+        if p is s:
+            continue
+        s.unison_of = p.note
+        p.off_s = max(p.off_s, s.off_s)
+        if s.speed_m_s > p.speed_m_s:
+            p.velocity, p.speed_m_s = s.velocity, s.speed_m_s
+
+
+def follow_unisons(strikes: list[Strike]) -> None:
+    """Each note merged into another's keystroke (`merge_unisons`) takes that keystroke's
+    hand, finger, time, target, release and (un)reachability."""
+    by_note = {s.note: s for s in strikes}
+    for s in strikes:
+        if s.unison_of >= 0:
+            p = by_note[s.unison_of]
+            s.hand, s.finger, s.time_s, s.release_s = p.hand, p.finger, p.time_s, p.release_s
+            s.target, s.unreachable = p.target.copy(), p.unreachable
 
 
 # Depth of the key at which the keyframe pose is solved (a quarter of the key dip), so that
@@ -178,6 +211,7 @@ def plan_releases(strikes: list[Strike], min_approach_s: float = 0.10) -> None:
     """Release of every strike: at the note's end, but early enough that the same finger
     can lift and approach its next key (at most half the free time goes to the hold), and
     that the key is up before it is struck again."""
+    strikes = [s for s in strikes if s.unison_of < 0]   # (a unison: its keystroke's)
     by_finger: dict[tuple[int, int], list[Strike]] = {}
     for s in sorted(strikes, key=lambda s: s.time_s):
         by_finger.setdefault((s.hand, s.finger), []).append(s)
@@ -207,7 +241,8 @@ def plan_releases(strikes: list[Strike], min_approach_s: float = 0.10) -> None:
 def group_keyframes(strikes: list[Strike], hand: int) -> tuple[list[Keyframe], list[Strike]]:
     """The hand's keyframes in time order, and the strikes that cannot be placed (a
     finger asked to press two keys at once)."""
-    hs = sorted((s for s in strikes if s.hand == hand and not s.unreachable),
+    hs = sorted((s for s in strikes if s.hand == hand and not s.unreachable
+                 and s.unison_of < 0),
                 key=lambda s: (s.time_s, s.midi))
     frames: list[Keyframe] = []
     dropped: list[Strike] = []

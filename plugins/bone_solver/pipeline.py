@@ -37,8 +37,8 @@ import numpy as np
 from workbench.model import Fingering, Motion, Score, Skeleton
 
 from .anatomy import ArmModel, build_arm, load_anatomy
-from .keyframes import (IKSettings, Keyframe, Strike, group_keyframes, plan_releases,
-                        solve_keyframes, strikes_from)
+from .keyframes import (IKSettings, Keyframe, Strike, follow_unisons, group_keyframes,
+                        plan_releases, solve_keyframes, strikes_from)
 from .kinematics import Kinematics
 from .markers import arm_markers, markers_capture
 from .trajectory import HandTrajectory, TrajectorySettings, build_hand_trajectory
@@ -379,6 +379,8 @@ def _animate(score, fingering, rate, preset, loudness_scale, multistart, iterati
         hands[hand] = hs
         unreachable += unr
         hand_cpu[hand] = cpu
+    follow_unisons(strikes)
+    unreachable += [s for s in strikes if s.unison_of >= 0 and s.unreachable]
     t_hands = time.perf_counter() - th
     end = max((s.release_s for s in strikes), default=0.0) + TAIL_S
     n = int(np.ceil(end * rate)) + 1
