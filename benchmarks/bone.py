@@ -13,7 +13,10 @@ largest marker acceleration, and the jump frames (≥ 5 markers leaving constant
 Fingering: the registered `fingering` stage when it is installed, else the plugin's plain
 fallback fingering (the exercise has its textbook fingering).
 
-    .venv/bin/python benchmarks/bone.py [--quick]
+    .venv/bin/python benchmarks/bone.py [--quick] [--more]
+
+`--more` also plays Clara Schumann's four polonaises op. 1 (music21 corpus; not pieces of
+the issue): the same figures on music the solver was not tuned on.
 """
 
 from __future__ import annotations
@@ -36,6 +39,25 @@ def fingering_for(score):
         from pianocg_plugins.bone_solver.simple_fingering import simple_fingering
 
         return simple_fingering(score), "fallback fingering"
+
+
+# beyond the issue's pieces (`--more`): Clara Schumann's four polonaises op. 1 (music21's
+# corpus), at score tempo with the fingering stage's fingering
+MORE = [f"schumann_clara/polonaise_op1n{i}" for i in range(1, 5)]
+
+
+def more_pieces():
+    from music21 import corpus
+
+    from workbench.io import read_score
+
+    out = []
+    for q in MORE:
+        s = read_score(corpus.getWork(q))
+        f, how = fingering_for(s)
+        out.append((f"Clara Schumann, {q.split('/')[-1].replace('_op1n', ' op. 1 no. ')} "
+                    f"(not an issue piece)", s, f, how))
+    return out
 
 
 def pieces(quick: bool):
@@ -85,7 +107,8 @@ def main() -> int:
     s, f = scale_arpeggio_exercise()
     animate(s.truncated(6), type(f)([n for n in f.notes if n.event < 6]))
     all_ok = True
-    for name, score, fing, how in pieces(quick):
+    todo = pieces(quick) + (more_pieces() if "--more" in sys.argv else [])
+    for name, score, fing, how in todo:
         t0, c0 = time.perf_counter(), _cpu()
         anim = animate(score, fing)
         wall, cpu = time.perf_counter() - t0, _cpu() - c0
