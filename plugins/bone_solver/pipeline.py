@@ -372,7 +372,7 @@ def _animate(score, fingering, rate, preset, loudness_scale, multistart, iterati
         solved = [_solve_hand(hand, side, preset, anatomy, strikes, tset,
                               (lambda lo: lambda f, m="": prog(lo + 0.5 * f, m))(0.5 * hand))
                   for hand, side in sides]
-    if mode != "process":
+    if mode != "process" and not _SOLVED_HERE:
         _SOLVED_HERE.append(True)
     hand_cpu = {}
     for (hand, _), (hs, unr, cpu) in zip(sides, solved):
