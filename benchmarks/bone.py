@@ -100,12 +100,12 @@ def main() -> int:
     from pianocg_plugins.bone_solver.pipeline import animate
 
     quick = "--quick" in sys.argv
-    # warm the compiled kernels once (numba caches them on disk too); loaded in this process,
-    # they are inherited by the processes the hands are then solved in
+    # warm the compiled kernels once (numba caches them on disk too), in this process
+    # (threads): the processes the hands are then solved in inherit them
     from pianocg_plugins.bone_solver.exercises import scale_arpeggio_exercise
 
     s, f = scale_arpeggio_exercise()
-    animate(s.truncated(6), type(f)([n for n in f.notes if n.event < 6]))
+    animate(s.truncated(6), type(f)([n for n in f.notes if n.event < 6]), parallel="thread")
     all_ok = True
     todo = pieces(quick) + (more_pieces() if "--more" in sys.argv else [])
     for name, score, fing, how in todo:

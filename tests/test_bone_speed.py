@@ -97,9 +97,9 @@ def test_two_processes_give_the_sequential_motion(short_pair):
             assert all(id(e.strike) in ids for e in es)
 
 
-def test_processes_by_default_once_solved_here(short_pair):
-    """After a solve in this process (kernels loaded here), two workers fork; from a
-    worker thread (the app) they are threads."""
+def test_processes_by_default_threads_from_a_worker_thread(short_pair):
+    """Two workers fork where fork is safe; from a worker thread (the app) they are
+    threads, and asking for processes there is refused."""
     _need_fork()
     score, fing, seq = short_pair
     assert animate(score, fing, workers=2).parallel == "process"
@@ -120,6 +120,28 @@ def test_processes_by_default_once_solved_here(short_pair):
     t.start()
     t.join(120)
     assert "fork is unsafe" in str(out2.get("e"))
+
+
+def test_kernels_the_children_loaded_are_loaded_here_before_the_next_fork(monkeypatch):
+    """A kernel a hand's process had to load is loaded in this process before the next
+    fork (so the forks inherit it), once."""
+
+    class Fake:
+        def __init__(self):
+            self.signatures, self.calls = [], []
+
+        def compile(self, sig):
+            self.calls.append(sig)
+            self.signatures.append(sig)
+    fake = Fake()
+    monkeypatch.setattr(pipeline, "_kernels", lambda: {("mod", "kern"): fake})
+    monkeypatch.setattr(pipeline, "_PENDING", [(("mod", "kern"), ("float64",)),
+                                               (("mod", "gone"), ("int64",))])
+    pipeline._load_pending()
+    assert fake.calls == [("float64",)] and pipeline._PENDING == []
+    pipeline._PENDING.append((("mod", "kern"), ("float64",)))
+    pipeline._load_pending()                  # already loaded: not again
+    assert fake.calls == [("float64",)]
 
 
 def test_a_hands_error_in_its_process_reaches_the_caller(monkeypatch):

@@ -13,9 +13,10 @@ the other (`workers=1`, also used on a one-core or busy machine). How (`parallel
   sent back: no lock between the hands. Much of a hand's solve is short Python steps (the
   keyframes' L-BFGS-B loop, the plans' set-up), which two threads can only take turns at:
   on Maple Leaf the two threads lost 1.5 s of 9 to that. Used when fork is safe: from the
-  main thread of a process running no other thread (the command line, the benchmarks);
-  and once this process has solved in-process before, so that the compiled kernels are
-  loaded here and each fork inherits them (the first solve of a process uses threads).
+  main thread of a process running no other thread (the command line, the benchmarks).
+  The compiled kernels a fork finds loaded here it inherits; those its children had to
+  load from numba's cache are loaded here before the next fork (`_load_pending`), so a
+  one-off solve (the command line) pays that once per child, in parallel.
 * "thread" — one thread per hand: the long compiled kernels release the GIL. Used from
   the Qt app's worker thread, where fork is unsafe.
 """
@@ -144,7 +145,7 @@ def animate(score: Score, fingering: Fingering, *, rate: float = 120.0, preset: 
     """Solve both hands and sample the motion. `workers`: 1 solves the hands one after
     the other, 2 at the same time (same result); None: `default_workers()`. `parallel`
     (with two workers): "process" or "thread" (see the module's docstring); None: processes
-    where `fork_safe()` and this process has solved before, else threads."""
+    where `fork_safe()`, else threads."""
     others = _others_running() if workers is None else None
     workers = default_workers(others) if workers is None else max(1, min(int(workers), 2))
     if parallel not in (None, "process", "thread"):
@@ -156,7 +157,7 @@ def animate(score: Score, fingering: Fingering, *, rate: float = 120.0, preset: 
             raise RuntimeError("parallel='process': fork is unsafe here (not the main thread "
                                "of a single-threaded process, or no fork)")
         mode = "process"
-    elif parallel == "thread" or not (_SOLVED_HERE and fork_safe()):
+    elif parallel == "thread" or not fork_safe():
         mode = "thread"
     else:
         mode = "process"
@@ -167,7 +168,9 @@ def animate(score: Score, fingering: Fingering, *, rate: float = 120.0, preset: 
     return anim
 
 
-_SOLVED_HERE: list[bool] = []    # non-empty once a hand was solved in this process
+# kernels the last hands' processes loaded from numba's cache that this process has not
+# ((module, name), signature): loaded here before the next fork
+_PENDING: list[tuple] = []
 
 
 def fork_safe() -> bool:
@@ -274,6 +277,7 @@ def _fork_hands(sides, preset: str, anatomy: dict, strikes: list[Strike],
     returns the hands' results in `sides` order and {id(old strike): new strike}."""
     from multiprocessing.connection import wait
 
+    _load_pending()
     ctx = multiprocessing.get_context("fork")
     kids = []
     try:
@@ -311,22 +315,31 @@ def _fork_hands(sides, preset: str, anatomy: dict, strikes: list[Strike],
             p.join()
             rd.close()
     swapped: dict[int, Strike] = {}
-    compiled = _kernels()
     out = []
     for hand, _ in sides:
         res, own, mine, new = done[hand]
         for i, s in zip(own, mine):
             swapped[id(strikes[i])] = s
             strikes[i] = s
-        # a kernel the child had to compile or load: loaded here too, for the next forks
-        for k, sig in new:
-            if k in compiled and sig not in compiled[k].signatures:
-                try:
-                    compiled[k].compile(sig)
-                except Exception:  # pragma: no cover  (only a head start, never needed)
-                    pass
+        _PENDING.extend(x for x in new if x not in _PENDING)
         out.append(res)
     return out, swapped
+
+
+def _load_pending() -> None:
+    """Load here the kernels the last hands' processes had to load (`_PENDING`), so that
+    the next forks inherit them instead of each loading them again."""
+    if not _PENDING:
+        return
+    compiled = _kernels()
+    for k, sig in _PENDING:
+        d = compiled.get(k)
+        if d is not None and sig not in d.signatures:
+            try:
+                d.compile(sig)
+            except Exception:  # pragma: no cover  (only a head start, never needed)
+                pass
+    _PENDING.clear()
 
 
 def _animate(score, fingering, rate, preset, loudness_scale, multistart, iterations, seed,
@@ -372,8 +385,6 @@ def _animate(score, fingering, rate, preset, loudness_scale, multistart, iterati
         solved = [_solve_hand(hand, side, preset, anatomy, strikes, tset,
                               (lambda lo: lambda f, m="": prog(lo + 0.5 * f, m))(0.5 * hand))
                   for hand, side in sides]
-    if mode != "process" and not _SOLVED_HERE:
-        _SOLVED_HERE.append(True)
     hand_cpu = {}
     for (hand, _), (hs, unr, cpu) in zip(sides, solved):
         hands[hand] = hs
