@@ -144,6 +144,18 @@ def test_kernels_the_children_loaded_are_loaded_here_before_the_next_fork(monkey
     assert fake.calls == [("float64",)]
 
 
+def test_no_fork_once_numbas_thread_pool_runs(monkeypatch):
+    """A process whose numba thread pool runs (the capture simulator's parallel kernels)
+    solves the hands in threads: the pool's threads would not survive a fork."""
+    _need_fork()
+    from numba.np.ufunc import parallel
+
+    monkeypatch.setattr(parallel, "_is_initialized", True)
+    assert not fork_safe()
+    score, fing = _short(6)
+    assert animate(score, fing, workers=2).parallel == "thread"
+
+
 def test_a_hands_error_in_its_process_reaches_the_caller(monkeypatch):
     """The child's exception is raised in the caller (bad input keeps its one line), and a
     child that dies without a word is reported, not waited for."""

@@ -174,12 +174,25 @@ _PENDING: list[tuple] = []
 
 
 def fork_safe() -> bool:
-    """Whether the hands may be solved in forked processes: fork exists, and this is the
-    main thread of a process with no other Python thread (a fork copies only the calling
-    thread; a lock another thread held would stay locked in the child)."""
-    return ("fork" in multiprocessing.get_all_start_methods()
+    """Whether the hands may be solved in forked processes: on Linux (macOS's system
+    libraries are not safe across fork), from the main thread of a process with no other
+    Python thread and no numba thread pool started (a fork copies only the calling thread;
+    a lock another thread held would stay locked in the child)."""
+    return (sys.platform.startswith("linux")
+            and "fork" in multiprocessing.get_all_start_methods()
             and threading.current_thread() is threading.main_thread()
-            and threading.active_count() == 1)
+            and threading.active_count() == 1
+            and not _numba_pool_started())
+
+
+def _numba_pool_started() -> bool:
+    """Whether numba's thread pool for parallel kernels runs in this process (the capture
+    simulator's cameras use one)."""
+    try:
+        from numba.np.ufunc import parallel
+    except ImportError:  # pragma: no cover  (another numba)
+        return False
+    return bool(getattr(parallel, "_is_initialized", False))
 
 
 class _Aborted(Exception):
