@@ -16,7 +16,8 @@ fallback fingering (the exercise has its textbook fingering).
     .venv/bin/python benchmarks/bone.py [--quick] [--more]
 
 `--more` also plays Clara Schumann's four polonaises op. 1 (music21 corpus; not pieces of
-the issue): the same figures on music the solver was not tuned on.
+the issue) and four more performed takes of the two corpus pieces (other tempi and seeds):
+the same figures on music and takes the solver was not tuned on.
 """
 
 from __future__ import annotations
@@ -46,10 +47,19 @@ def fingering_for(score):
 MORE = [f"schumann_clara/polonaise_op1n{i}" for i in range(1, 5)]
 
 
+# ... and the issue's two corpus pieces performed at other tempi and with other seeds
+MORE_TAKES = [("Mozart K.545 i (exposition)", "mozart/k545/movement1_exposition", 86.0, 7),
+              ("Mozart K.545 i (exposition)", "mozart/k545/movement1_exposition", 96.0, 21),
+              ("Joplin, Maple Leaf Rag", "joplin/maple_leaf_rag", 95.0, 11),
+              ("Joplin, Maple Leaf Rag", "joplin/maple_leaf_rag", 85.0, 5)]
+
+
 def more_pieces():
     from music21 import corpus
 
     from workbench.io import read_score
+    from workbench.synth.performance import humanize
+    from workbench.synth.session import take_score
 
     out = []
     for q in MORE:
@@ -57,6 +67,11 @@ def more_pieces():
         f, how = fingering_for(s)
         out.append((f"Clara Schumann, {q.split('/')[-1].replace('_op1n', ' op. 1 no. ')} "
                     f"(not an issue piece)", s, f, how))
+    for name, q, bpm, seed in MORE_TAKES:
+        s = read_score(corpus.getWork(q))
+        f, how = fingering_for(s)
+        out.append((f"{name}, performed at {bpm:.0f} bpm, seed {seed} (another take)",
+                    take_score(s, humanize(s, seed=seed, tempo_bpm=bpm)), f, how))
     return out
 
 
