@@ -307,6 +307,61 @@ def test_relabel_segments_undoes_wrong_segments(hand_model):
     assert np.allclose(out_pos[good], pts[np.nonzero(good)[0], out_slot[good]])
 
 
+def test_a_lonely_markers_segment_is_kept_where_its_place_is_new(hand_model):
+    """A marker with no other marker near it in the reference pose and in no cluster (a
+    shoulder held by its elbow link alone) is not judged by its place in its anchor's
+    frame (the forearm's: it follows the elbow's flexion), only by its link: its segments
+    are kept, also in a posture the rest of the take does not hold, not dropped as
+    ghosts."""
+    from pianocg_plugins.labeller.segments import SegmentParams, relabel_segments
+    from pianocg_plugins.labeller.track import compact_points
+
+    clean = hand_arm_capture(4.0, seed=61)
+    fx = inject_faults(clean, seed=62, dropout=0.1, ghosts=0.0, swaps=0, fall_off=False)
+    names = fx.truth.names
+    sh, el = names.index("R_SHOULDER"), names.index("R_ELBOW")
+    raw = fx.raw.positions.copy()
+    # frames 300..450: the shoulder's point turned 0.5 rad about the elbow (its link to
+    # the elbow unchanged, its place in the forearm's frame ~170 mm from anywhere else)
+    c, s_ = np.cos(0.5), np.sin(0.5)
+    R = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
+    for f in range(300, 451):
+        k = np.flatnonzero(fx.raw_map[f] == sh)
+        e = clean.positions[f, el]
+        if len(k):
+            raw[f, k[0]] = e + R @ (raw[f, k[0]] - e)
+    pts, npts, order, _ = compact_points(raw)
+    true = np.take_along_axis(fx.raw_map, order, axis=1)
+    true[np.arange(true.shape[1])[None, :] >= npts[:, None]] = -1
+    # the shoulder held by its elbow link alone, as in a calibration's model
+    from dataclasses import replace
+
+    links = [k for k in hand_model.links if "R_SHOULDER" not in (k.a, k.b)
+             or {k.a, k.b} == {"R_SHOULDER", "R_ELBOW"}]
+    assert [(k.a, k.b) for k in links if "R_SHOULDER" in (k.a, k.b)] == [("R_SHOULDER", "R_ELBOW")]
+    ma = model_arrays(replace(hand_model, links=links))
+    slot = np.full((len(npts), len(ma.names)), -1, dtype=np.int64)
+    col = {names.index(n): i for i, n in enumerate(ma.names)}
+    f_, k_ = np.nonzero(true >= 0)
+    keep = np.array([t in col for t in true[f_, k_]])
+    slot[f_[keep], [col[t] for t in true[f_, k_][keep]]] = k_[keep]
+    m = ma.names.index("R_SHOULDER")
+    held = slot[300:451, m] >= 0
+    out_pos, out_slot, moves = relabel_segments(ma, pts, npts, slot)
+    # neither shoulder dropped: not the turned one, nor the left one (dropped over the whole
+    # take by its place alone before)
+    assert not [mv for mv in moves if "SHOULDER" in mv["a"]]
+    assert (out_slot[300:451, m][held] == slot[300:451, m][held]).all()
+    ml = ma.names.index("L_SHOULDER")
+    assert (out_slot[:, ml] == slot[:, ml]).all()
+    # (a finger's NAIL, near its DIP, keeps its place term: that is what tells them apart)
+    from pianocg_plugins.labeller.segments import _cluster_poses, _places
+
+    pa = _places(ma, out_pos[:len(ma.names)], _cluster_poses(ma, out_pos[:len(ma.names)]),
+                 SegmentParams())[2]
+    assert pa[m] == -1 and pa[ma.names.index("R_INDEX_NAIL")] >= 0
+
+
 def test_best_stretch_is_the_max_sum_run():
     from pianocg_plugins.labeller.segments import _best_stretch
 

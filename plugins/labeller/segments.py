@@ -56,6 +56,10 @@ class SegmentParams:
     place_d2: float = 16.0         # squared Mahalanobis distance scored −1 (and beyond)
     place_floor_mm: float = 1.5    # least spread of a place distribution (noise)
     place_trust_d2: float = 9.0    # labels' centre this far from the reference place: use the reference
+    place_near_mm: float = 60.0    # no place term for a marker with no other marker this near in the
+                                   # reference pose: there is none to take it for (a shoulder's
+                                   # place in its forearm's frame follows the elbow's flexion, and a
+                                   # take holding the elbow otherwise than the rest dropped it)
     tracklet_gate_mm: float = 6.0  # left-over points chained across frames within this
     passes: int = 6
 
@@ -734,12 +738,17 @@ def _places(ma: ModelArrays, P: np.ndarray, poses, params: SegmentParams, only: 
         Sinv = prev[1][:, 3:].reshape(M, 3, 3).copy()
         has = prev[2] >= 0
     floor = params.place_floor_mm ** 2
+    ref = ma.reference
+    d = np.linalg.norm(ref[:, None, :] - ref[None, :, :], axis=2)
+    d[np.arange(M), np.arange(M)] = np.inf
+    lonely = ~(np.nan_to_num(d, nan=np.inf) <= params.place_near_mm).any(axis=1) \
+        & np.isfinite(ref).all(axis=1) & (ma.cluster_of < 0)   # (a cluster's own: rigid)
     for m in range(M):
         if only is not None and not only[m]:
             continue
         has[m] = False
         a = int(ma.anchor[m])
-        if a < 0 or not ma.clusters:
+        if a < 0 or not ma.clusters or lonely[m]:
             continue
         sel = okp[a] & ~np.isnan(P[m, :, 0])
         if sel.sum() < 50:
