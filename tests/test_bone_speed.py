@@ -230,12 +230,15 @@ def test_own_busy_threads_are_not_other_load():
     assert pipeline._own_running() >= 1
 
 
-def test_default_workers_need_two_free_cores():
+def test_default_workers_need_two_free_cores_for_threads():
     import os
     assert default_workers() in (1, 2)
     two = len(os.sched_getaffinity(0)) >= 2
     assert default_workers(0) == (2 if two else 1)
     assert default_workers(64) == 1          # a busy machine: one after the other
+    # ... with threads; forked hands share no lock: two wherever there are two cores
+    assert default_workers(1, processes=True) == default_workers(64, processes=True) \
+        == (2 if two else 1)
 
 
 def _problem():

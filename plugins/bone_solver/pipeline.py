@@ -121,17 +121,27 @@ def _others_running(samples: int = 3, gap_s: float = 0.001) -> int | None:
     return min(seen)
 
 
-def default_workers(others: int | None = None) -> int:
-    """Threads for the two hands: 2 when two cores are free for this process, else 1
+def _cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # pragma: no cover  (not Linux)
+        return os.cpu_count() or 1
+
+
+def default_workers(others: int | None = None, processes: bool = False) -> int:
+    """Workers for the two hands: with `processes` (the hands forked), 2 wherever there
+    are two cores; with threads, 2 only when two cores are free for this process, else 1
     (`others`: the other runnable threads, looked up when not given).
 
-    On a machine whose cores are busy with other work, the second thread brings nothing
+    On a machine whose cores are busy with other work, a second thread brings nothing
     (the process gets its share of the CPU however many threads it runs) and costs the
-    hand-overs of the GIL, so the hands are then solved one after the other."""
-    try:
-        n = len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):  # pragma: no cover  (not Linux)
-        n = os.cpu_count() or 1
+    hand-overs of the GIL, so threads then solve the hands one after the other. Two
+    processes share no lock: on a core another program holds for a moment, they still
+    finish sooner than one (a kernel thread runnable at the look once made the exercise
+    solve one hand after the other, 0.100 x music instead of 0.055)."""
+    n = _cores()
+    if processes:
+        return 2 if n >= 2 else 1
     busy = _others_running() if others is None else others
     free = n - (busy or 0)
     return 2 if n >= 2 and free >= 2 else 1
@@ -146,10 +156,11 @@ def animate(score: Score, fingering: Fingering, *, rate: float = 120.0, preset: 
     the other, 2 at the same time (same result); None: `default_workers()`. `parallel`
     (with two workers): "process" or "thread" (see the module's docstring); None: processes
     where `fork_safe()`, else threads."""
-    others = _others_running() if workers is None else None
-    workers = default_workers(others) if workers is None else max(1, min(int(workers), 2))
     if parallel not in (None, "process", "thread"):
         raise ValueError(f"parallel: {parallel!r} (process, thread or None)")
+    others = _others_running() if workers is None else None
+    workers = (default_workers(others, parallel != "thread" and fork_safe()) if workers is None
+               else max(1, min(int(workers), 2)))
     if workers < 2:
         mode = "none"
     elif parallel == "process":
@@ -275,10 +286,12 @@ def _hand_child(conn, hand: int, side: str, preset: str, anatomy: dict,
             e = RuntimeError(f"{type(e).__name__}: {e}")
         if hasattr(e, "add_note"):
             e.add_note(f"(in the {side} hand's solve process)\n{tb}")
-        try:
-            conn.send(("error", e))
-        except Exception:
-            conn.send(("error", RuntimeError(f"{type(e).__name__}: {e}")))
+        for err in (e, RuntimeError(f"{type(e).__name__}: {e}")):
+            try:
+                conn.send(("error", err))
+                break
+            except Exception:  # (unpicklable, or the parent gone: it cancelled)
+                pass
     finally:
         conn.close()
 
@@ -293,6 +306,7 @@ def _fork_hands(sides, preset: str, anatomy: dict, strikes: list[Strike],
     _load_pending()
     ctx = multiprocessing.get_context("fork")
     kids = []
+    finished = False
     try:
         for hand, side in sides:
             rd, wr = ctx.Pipe(duplex=False)
@@ -321,11 +335,13 @@ def _fork_hands(sides, preset: str, anatomy: dict, strikes: list[Strike],
                 if msg[0] == "error":
                     raise msg[1]
                 done[hand] = msg[1:]
+        finished = True
     finally:
         for _, p, rd in kids:
+            p.join(timeout=2.0 if finished else 0.0)   # (done: let it exit on its own)
             if p.is_alive():
                 p.terminate()
-            p.join()
+                p.join()
             rd.close()
     swapped: dict[int, Strike] = {}
     out = []
