@@ -464,6 +464,8 @@ def test_animate_command(tmp_path):
     assert rc == 0
     rep = json.loads(rp.read_text())
     assert {"keystrokes", "joint_limit_violations", "solve_s", "music_s"} <= set(rep)
+    assert rep["parallel"] in ("process", "thread", "none")
+    assert set(rep["hand_cpu_s"]) == {"right", "left"}
     k = rep["keystrokes"][0]
     assert {"time_s", "midi", "finger", "hand", "target_mm", "tip_mm", "error_mm", "speed_m_s",
             "target_speed_m_s"} <= set(k)

@@ -71,6 +71,10 @@ class BoneSolver(Stage):
             "joint_limit_violations": rep["joint_limit_violations"],
             "solve_s": anim.solve_s,
             "music_s": float(anim.times[-1]),
+            # how the two hands ran (processes, threads or one after the other) and each
+            # hand's CPU seconds: what a solve time is made of
+            "parallel": anim.parallel,
+            "hand_cpu_s": {("right" if h == 0 else "left"): v for h, v in anim.hand_cpu_s.items()},
             "error_max_mm": rep["error_max_mm"],
             "error_median_mm": rep["error_median_mm"],
             "speed_within_15pct": rep["speed_within_15pct"],
