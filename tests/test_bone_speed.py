@@ -222,7 +222,8 @@ def test_own_busy_threads_are_not_other_load():
         t.start()
     try:
         time.sleep(0.2)
-        assert pipeline._own_running() >= 3
+        # (the most of a few looks: a thread between two hashes waits for the GIL, asleep)
+        assert max(pipeline._own_running() for _ in range(5)) >= 3
     finally:
         stop.set()
         for t in ts:
