@@ -76,7 +76,13 @@ def test_two_threads_from_a_worker_thread(short_pair):
 
 def _need_fork():
     # pytest runs tests in its main thread; a test that left a thread running would make
-    # fork unsafe, which is a fault of that test
+    # fork unsafe, which is a fault of that test (a thread just ending gets a moment)
+    import time
+
+    for _ in range(50):
+        if fork_safe():
+            return
+        time.sleep(0.1)
     assert fork_safe(), f"threads alive: {threading.enumerate()}"
 
 
