@@ -592,7 +592,7 @@ def _strike_risk(arm, kin, kf, q, st) -> bool:
     `fix_out_mm` beyond the edge) and less than `fix_sink_mm` above the key tops (the
     key's travel takes the DIP, sinking with the tip, into that neighbour)."""
     kb = standard_keyboard()
-    P = kin.fk(q[None])[0][0]
+    P = kin.points(q[None])[0]
     for f, s in kf.strikes.items():
         k = kb[s.midi]
         if f == 0 or k.black:
@@ -718,7 +718,7 @@ def _seg_violation_mm(arm, kin, kf, q, surf) -> float:
     or free fingertip, below SEG_CLEAR_MM above the key top under it (`surface_z`, the
     black keys grown by 1 mm; a finger's own keys excepted: it presses them)."""
     kb = standard_keyboard()
-    P = kin.fk(q[None])[0][0]
+    P = kin.points(q[None])[0]
     sargs = surf.args()
     worst = 0.0
     for f in range(1, 5):

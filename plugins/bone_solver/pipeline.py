@@ -158,20 +158,14 @@ def animate(score: Score, fingering: Fingering, *, rate: float = 120.0, preset: 
     where `fork_safe()`, else threads."""
     if parallel not in (None, "process", "thread"):
         raise ValueError(f"parallel: {parallel!r} (process, thread or None)")
+    can_fork = parallel != "thread" and fork_safe()
     others = _others_running() if workers is None else None
-    workers = (default_workers(others, parallel != "thread" and fork_safe()) if workers is None
+    workers = (default_workers(others, can_fork) if workers is None
                else max(1, min(int(workers), 2)))
-    if workers < 2:
-        mode = "none"
-    elif parallel == "process":
-        if not fork_safe():
-            raise RuntimeError("parallel='process': fork is unsafe here (not the main thread "
-                               "of a single-threaded process, or no fork)")
-        mode = "process"
-    elif parallel == "thread" or not fork_safe():
-        mode = "thread"
-    else:
-        mode = "process"
+    if workers >= 2 and parallel == "process" and not can_fork:
+        raise RuntimeError("parallel='process': fork is unsafe here (not the main thread "
+                           "of a single-threaded process, or no fork)")
+    mode = "none" if workers < 2 else "process" if can_fork else "thread"
     anim = _with_blas_limited(lambda: _animate(
         score, fingering, rate, preset, loudness_scale, multistart, iterations, seed,
         tempo_bpm, anatomy, fingering_path, progress, workers, mode))
