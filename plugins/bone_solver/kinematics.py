@@ -45,6 +45,49 @@ def _mm(a, b, out):
             out[i, j] = a[i, 0] * b[0, j] + a[i, 1] * b[1, j] + a[i, 2] * b[2, j]
 
 
+@njit(cache=True, inline="always")
+def _axis_step(cur, ax, ang) -> bool:
+    """cur ← cur · Rot(ax, ang) in place when ax is ±x, ±y or ±z (all but the thumb's
+    axes): the two columns the rotation mixes, with the products `_rot` and `_mm` would
+    form, in their order, so the result is bit for bit theirs. False (cur untouched) for
+    any other axis."""
+    x, y, z = ax[0], ax[1], ax[2]
+    if y == 0.0 and z == 0.0 and (x == 1.0 or x == -1.0):
+        c = np.cos(ang)
+        s = np.sin(ang) * x
+        d = (1.0 - c) + c        # `_rot`'s t·x·x + c (1 within an ulp)
+        for a in range(3):
+            x1 = cur[a, 1]
+            x2 = cur[a, 2]
+            cur[a, 0] = cur[a, 0] * d
+            cur[a, 1] = x1 * c + x2 * s
+            cur[a, 2] = x1 * (-s) + x2 * c
+        return True
+    if x == 0.0 and z == 0.0 and (y == 1.0 or y == -1.0):
+        c = np.cos(ang)
+        s = np.sin(ang) * y
+        d = (1.0 - c) + c
+        for a in range(3):
+            x0 = cur[a, 0]
+            x2 = cur[a, 2]
+            cur[a, 1] = cur[a, 1] * d
+            cur[a, 0] = x0 * c + x2 * (-s)
+            cur[a, 2] = x0 * s + x2 * c
+        return True
+    if x == 0.0 and y == 0.0 and (z == 1.0 or z == -1.0):
+        c = np.cos(ang)
+        s = np.sin(ang) * z
+        d = (1.0 - c) + c
+        for a in range(3):
+            x0 = cur[a, 0]
+            x1 = cur[a, 1]
+            cur[a, 2] = cur[a, 2] * d
+            cur[a, 0] = x0 * c + x1 * s
+            cur[a, 1] = x0 * (-s) + x1 * c
+        return True
+    return False
+
+
 @njit(cache=True)
 def _fk(theta, parents, offsets, dof_start, dof_count, dof_axis, Rw, P, A, Loc, want_loc=True,
         j0=0):
@@ -76,6 +119,8 @@ def _fk(theta, parents, offsets, dof_start, dof_count, dof_axis, Rw, P, A, Loc, 
             ax = dof_axis[k]
             for a in range(3):
                 A[k, a] = cur[a, 0] * ax[0] + cur[a, 1] * ax[1] + cur[a, 2] * ax[2]
+            if not want_loc and _axis_step(cur, ax, theta[k]):
+                continue
             _rot(ax, theta[k], r)
             _mm(cur, r, tmp)
             cur[:, :] = tmp
