@@ -317,6 +317,7 @@ def _ik_terms(q, theta_src, theta_scale, parents, offsets, dof_start, dof_count,
     r = np.empty(3)
     gvec = np.empty(3)
     Jq = np.zeros((3, Q))
+    nz = np.empty(Q, dtype=np.int64)
     for fi in range(tips.shape[0]):
         tj = tips[fi]
         active = False
@@ -352,8 +353,16 @@ def _ik_terms(q, theta_src, theta_scale, parents, offsets, dof_start, dof_count,
             for i in range(Q):
                 g[i] += gvec[0] * Jq[0, i] + gvec[1] * Jq[1, i] + gvec[2] * Jq[2, i]
             if want_h:
+                # (a column of Jq that is all zero adds exactly 0: only the others)
+                nnz = 0
                 for i in range(Q):
-                    for j in range(Q):
+                    if Jq[0, i] != 0.0 or Jq[1, i] != 0.0 or Jq[2, i] != 0.0:
+                        nz[nnz] = i
+                        nnz += 1
+                for ii in range(nnz):
+                    i = nz[ii]
+                    for jj in range(nnz):
+                        j = nz[jj]
                         H[i, j] += 2.0 * (wxyz * (Jq[0, i] * Jq[0, j] + Jq[1, i] * Jq[1, j])
                                           + (wxyz + wz) * Jq[2, i] * Jq[2, j])
     if w_seg > 0.0:
@@ -391,10 +400,16 @@ def _ik_terms(q, theta_src, theta_scale, parents, offsets, dof_start, dof_count,
                 for i in range(Q):
                     g[i] += -2.0 * w_seg * h * Jq[2, i]
                 if want_h:
+                    nnz = 0
                     for i in range(Q):
                         if Jq[2, i] != 0.0:
-                            for j in range(Q):
-                                H[i, j] += 2.0 * w_seg * Jq[2, i] * Jq[2, j]
+                            nz[nnz] = i
+                            nnz += 1
+                    for ii in range(nnz):
+                        i = nz[ii]
+                        for jj in range(nnz):
+                            j = nz[jj]
+                            H[i, j] += 2.0 * w_seg * Jq[2, i] * Jq[2, j]
     # gravity torques and their gradient
     if w_grav > 0.0:
         mu = np.empty((J, 3))

@@ -1650,7 +1650,8 @@ class _Planner:
 
     def _carried(self, f: int, t: np.ndarray):
         """The base pose's fingertip, finger joints, and the finger's damped IK
-        pseudo-inverse there (the search's linearised IK)."""
+        pseudo-inverse there (the search's linearised IK), at the times t (one batch for
+        all of a finger's searches: row by row the same numbers as one search at a time)."""
         qb = np.clip(self.traj.base(t), self.arm.lo, self.arm.hi)
         chain, qidx = self.traj.chains[f]
         P, Rw, _ = self.kin.fk(qb)
@@ -1664,12 +1665,18 @@ class _Planner:
         Jp = np.linalg.solve(JT @ Jac + lam, JT)
         return b, qf, Jp
 
-    def _search(self, f, kind, t_from, t_to, bed, top_prev, v, anchor, ex, H0):
+    def _sample_times(self, t_from: float, t_to: float) -> np.ndarray:
+        """The times a search of the approach over [t_from, t_to] weighs the load at."""
+        n = self.st.samples
+        return t_from + (np.arange(n) + 0.5) / n * (t_to - t_from)
+
+    def _search(self, f, kind, t_from, t_to, bed, top_prev, v, anchor, ex, H0, carried):
+        """The via-point (H, phi) of one approach; `carried`: `_carried` at its
+        `_sample_times`."""
         st = self.st
         qidx = self.traj.chains[f][1]
-        T = t_to - t_from
-        ts = t_from + (np.arange(st.samples) + 0.5) / st.samples * T
-        b, qb, Jp = self._carried(f, ts)
+        ts = self._sample_times(t_from, t_to)
+        b, qb, Jp = carried
         H0 = float(np.clip(H0, st.lift_min_mm, st.lift_max_mm))
         H, phi, _ = search_approach(
             H0, 0.45, st.multistart, st.iterations, int(self.rng.integers(2 ** 31)), kind,
@@ -1680,27 +1687,50 @@ class _Planner:
             st.lift_min_mm, st.lift_max_mm)
         return float(H), float(phi)
 
+    def _gaps(self, engagements: list[Engagement]) -> list[tuple]:
+        """Per engagement, its approach: (long_gap, t_free, kind, t_from, t_to) — from the
+        free path (kind 1) after a long gap, else straight from the finger's previous key
+        (kind 0); t_free: where the free path before it starts (long gaps)."""
+        out = []
+        t_free = -np.inf
+        prev: Engagement | None = None
+        for e in engagements:
+            ts = e.strike.time_s
+            long_gap = prev is None or ts - prev.strike.release_s > RISE_S + BLEND_S + 0.15
+            if prev is not None and long_gap:
+                t_free = prev.strike.release_s + RISE_S + BLEND_S
+            if long_gap:
+                t0 = ts - LEAD_APPROACH_S if not np.isfinite(t_free) else \
+                    max(ts - LEAD_APPROACH_S, t_free)
+                out.append((True, t_free, 1, t0, ts))
+            else:
+                out.append((False, t_free, 0, prev.strike.release_s, ts))
+            prev = e
+        return out
+
     def plan(self, f: int, engagements: list[Engagement]) -> FingerPlan:
         pb = _PlanBuilder()
         if not engagements:
             pb.free(-np.inf)
             return pb.build()
-        t_free = -np.inf          # the free path runs from here
+        gaps = self._gaps(engagements)
+        n = self.st.samples
+        # the carried poses of all the finger's searches in one batch
+        b, qf, Jp = self._carried(f, np.concatenate([self._sample_times(g[3], g[4])
+                                                     for g in gaps]))
         prev: Engagement | None = None
-        for e in engagements:
+        for i, (e, (long_gap, t_free, _kind, t_from, _ts)) in enumerate(zip(engagements, gaps)):
             s = e.strike
             v = s.speed_m_s * 1000.0
             ts = s.time_s
-            long_gap = prev is None or ts - prev.strike.release_s > RISE_S + BLEND_S + 0.15
+            carried = tuple(np.ascontiguousarray(a[i * n:(i + 1) * n]) for a in (b, qf, Jp))
             if prev is not None and long_gap:
                 self._rise_and_blend(pb, prev)
-                t_free = prev.strike.release_s + RISE_S + BLEND_S
             if long_gap:
-                t0 = ts - LEAD_APPROACH_S if not np.isfinite(t_free) else \
-                    max(ts - LEAD_APPROACH_S, t_free)
+                t0 = t_from
                 pb.free(t_free, t0)
                 H, phi = self._search(f, 1, t0, ts, 0.0, 0.0, v, (0.0, 0.0), (s.midi, -1),
-                                      3.0 + 0.01 * v)
+                                      3.0 + 0.01 * v, carried)
                 F, C, I, _ = gap_pieces(1, H, phi, t0, ts, 0.0, 0.0, v, 0.0, 0.0, s.midi, -1,
                                         CONTACT_DEPTH_MM)
                 pb.add(F, C, I)
@@ -1710,7 +1740,8 @@ class _Planner:
                 travel = float(np.hypot(e.x - p.x, e.y - p.y))
                 args = (tr, ts, p.top - p.depth, p.top, v, p.x, p.y, p.strike.midi, s.midi)
                 H, phi = self._search(f, 0, tr, ts, p.top - p.depth, p.top, v, (p.x, p.y),
-                                      (p.strike.midi, s.midi), 3.0 + 0.15 * travel + 0.01 * v)
+                                      (p.strike.midi, s.midi), 3.0 + 0.15 * travel + 0.01 * v,
+                                      carried)
                 F, C, I, t_up = gap_pieces(0, H, phi, *args, CONTACT_DEPTH_MM)
                 p.t_out = float(t_up)
                 pb.add(F, C, I)
