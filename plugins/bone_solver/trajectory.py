@@ -1181,6 +1181,9 @@ def search_approach(H0, phi0, n_start, n_iter, seed, kind, t_from, t_to, bed, to
                            ts, b, qb, Jp, lo, hi, relaxed, pscale, kx0, kx1, ky0, ktop, kblack,
                            w_post, w_acc, w_lim)
         sH, sp = 3.0, 0.1
+        # the point the last move came from: a step back onto it (the same numbers) costs
+        # what it cost then, more than now — not evaluated again
+        bH, bphi = np.nan, np.nan
         for it in range(n_iter):
             improved = False
             for d in range(4):
@@ -1195,10 +1198,13 @@ def search_approach(H0, phi0, n_start, n_iter, seed, kind, t_from, t_to, bed, to
                     pn = phi - sp
                 if Hn < H_lo or Hn > H_hi or pn < 0.15 or pn > 0.85:
                     continue
+                if Hn == bH and pn == bphi:
+                    continue
                 fn = _approach_cost(Hn, pn, kind, t_from, t_to, bed, top_prev, v, ax, ay, exa,
                                     exb, h_end, ts, b, qb, Jp, lo, hi, relaxed, pscale, kx0, kx1, ky0,
                                     ktop, kblack, w_post, w_acc, w_lim)
                 if fn < f:
+                    bH, bphi = H, phi
                     H, phi, f = Hn, pn, fn
                     improved = True
             if not improved:
