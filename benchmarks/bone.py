@@ -13,7 +13,12 @@ largest marker acceleration, and the jump frames (≥ 5 markers leaving constant
 Fingering: the registered `fingering` stage when it is installed, else the plugin's plain
 fallback fingering (the exercise has its textbook fingering).
 
-    .venv/bin/python benchmarks/bone.py [--quick] [--more]
+    .venv/bin/python benchmarks/bone.py [--quick] [--more] [--repeat N]
+
+`--repeat N` solves every piece N times (the motion must come out the same each time) and
+prints the fastest, median and slowest solve: on a shared virtual machine the same solve
+can take a third longer from one minute to the next. The machine's speed at the start
+and at the end is printed too (a fixed pure-Python loop), to read the times by.
 
 `--more` also plays Clara Schumann's four polonaises op. 1 (music21 corpus; not pieces of
 the issue) and four more performed takes of the two corpus pieces (other tempi and seeds):
@@ -110,11 +115,23 @@ def _cpu() -> float:
     return time.process_time() + ch.ru_utime + ch.ru_stime
 
 
+def _reference_loop() -> float:
+    """Seconds a fixed pure-Python loop takes here: the machine's speed at the moment
+    (NOTES.md gives it beside the figures it quotes)."""
+    t = time.perf_counter()
+    s = 0
+    for i in range(5_000_000):
+        s += i
+    return time.perf_counter() - t
+
+
 def main() -> int:
     from pianocg_plugins.bone_solver.evaluate import summary
     from pianocg_plugins.bone_solver.pipeline import animate
 
     quick = "--quick" in sys.argv
+    repeat = int(sys.argv[sys.argv.index("--repeat") + 1]) if "--repeat" in sys.argv else 1
+    ref0 = _reference_loop()
     # warm the compiled kernels once (numba caches them on disk too), in this process
     # (threads): the processes the hands are then solved in inherit them
     from pianocg_plugins.bone_solver.exercises import scale_arpeggio_exercise
@@ -124,9 +141,17 @@ def main() -> int:
     all_ok = True
     todo = pieces(quick) + (more_pieces() if "--more" in sys.argv else [])
     for name, score, fing, how in todo:
-        t0, c0 = time.perf_counter(), _cpu()
-        anim = animate(score, fing)
-        wall, cpu = time.perf_counter() - t0, _cpu() - c0
+        walls, cpus, anim, same = [], [], None, True
+        for _ in range(repeat):
+            t0, c0 = time.perf_counter(), _cpu()
+            a = animate(score, fing)
+            walls.append(time.perf_counter() - t0)
+            cpus.append(_cpu() - c0)
+            if anim is None:
+                anim = a
+            else:
+                same &= all(np.array_equal(anim.q[h], a.q[h]) for h in anim.q)
+        wall, cpu = walls[0], cpus[0]
         rep = summary(anim, with_baseline=True)
         music = float(anim.times[-1])
         rows = rep["keystrokes"]
@@ -138,6 +163,11 @@ def main() -> int:
               f"{music:.1f} s of motion)")
         print(f"  solve time            {wall:7.2f} s   = {wall / music:.3f} x music time "
               f"(target <= 0.100; CPU {cpu:.2f} s, hands' processes included)")
+        if repeat > 1:
+            w = np.array(walls) / music
+            print(f"  solve time x{repeat}         fastest {w.min():.3f}, median {np.median(w):.3f}, "
+                  f"slowest {w.max():.3f} x music time (CPU {min(cpus):.2f}-{max(cpus):.2f} s); "
+                  f"motion {'the same each time' if same else 'NOT the same each time'}")
         hc = anim.hand_cpu_s
         split = "; ".join(f"{'RL'[h]} keyframes {hc[h]['keyframes']:.2f} + trajectory "
                           f"{hc[h]['trajectory']:.2f}" for h in sorted(hc) if hc[h])
@@ -183,7 +213,8 @@ def main() -> int:
             "no limit violations": rep["joint_limit_violations"] == 0,
             "no penetration": pen["events"] == 0,
             ">= 95% speeds": rep["speed_within_15pct"] >= 0.95,
-            "<= 1/10 music time": wall <= 0.1 * music,
+            # (repeated: the median solve)
+            "<= 1/10 music time": float(np.median(walls)) <= 0.1 * music,
             "load < linear": L["load"] < LL["load"],
             "jerk < linear": L["jerk"] < LL["jerk"],
             "all reachable": len(ok_rows) == len(rows),
@@ -200,6 +231,8 @@ def main() -> int:
         print("  done-when (issue)     " + ("all met" if not bad else "NOT met: " + ", ".join(bad)))
         odd = [k for k, v in plausible.items() if not v]
         print("  plausibility (own)    " + ("all met" if not odd else "NOT met: " + ", ".join(odd)))
+    print(f"\nmachine speed: a fixed 5M-step Python loop took {ref0:.2f} s at the start, "
+          f"{_reference_loop():.2f} s at the end")
     return 0
 
 
