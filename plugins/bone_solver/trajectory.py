@@ -1847,7 +1847,7 @@ def build_hand_trajectory(arm: ArmModel, kin: Kinematics, frames: list[Keyframe]
             for e in traj.engagements[f]:
                 e.tau, e.depth = dip_profile(e.strike)
             traj.plans[f] = planner.plan(f, traj.engagements[f])
-        clearance_lifts(traj, t_end=last + 1.5)
+        clearance_lifts(traj, t_end=last + 1.5, fingers=sorted(changed))
     if st.smooth:
         smooth_hand(traj, t_end=last + 1.5)
     return traj
@@ -2433,8 +2433,9 @@ def arm_lifts(traj: HandTrajectory, frames: list[Keyframe], st: TrajectorySettin
 
 
 def clearance_lifts(traj: HandTrajectory, rate: float = 200.0, window_s: float = CLEAR_WINDOW_S,
-                    t_end: float | None = None) -> None:
-    """The time-smoothed clearance lift of every finger (set on `traj.lifts`).
+                    t_end: float | None = None, fingers=range(5)) -> None:
+    """The time-smoothed clearance lift of every finger (of `fingers`: a finger's lift
+    depends only on its own plan and the base; set on `traj.lifts`).
 
     Along the planned path (sampled at `rate`), the deficit d(t) below the key floor; its
     running maximum M over ±w; M smoothed by a C2 cubic B-spline kernel of support ±w —
@@ -2451,7 +2452,7 @@ def clearance_lifts(traj: HandTrajectory, rate: float = 200.0, window_s: float =
     P = traj.kin.points(qb)
     hw = max(int(round(window_s * rate)), 1)
     kern = _c2_kernel(hw)
-    for f in range(5):
+    for f in fingers:
         b = np.ascontiguousarray(P[:, traj.arm.tips[f]])
         p = plan_targets(t, b, *traj.plans[f].arrays(), *key_arrays())
         d = plan_deficit(t, p, traj.plans[f].F, traj.plans[f].I, *key_arrays())
