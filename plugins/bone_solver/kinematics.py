@@ -52,40 +52,25 @@ def _axis_step(cur, ax, ang) -> bool:
     form, in their order, so the result is bit for bit theirs. False (cur untouched) for
     any other axis."""
     x, y, z = ax[0], ax[1], ax[2]
+    # the axis column k, the two it mixes (i < j), and the sign of sin in column i's sum
     if y == 0.0 and z == 0.0 and (x == 1.0 or x == -1.0):
-        c = np.cos(ang)
-        s = np.sin(ang) * x
-        d = (1.0 - c) + c        # `_rot`'s t·x·x + c (1 within an ulp)
-        for a in range(3):
-            x1 = cur[a, 1]
-            x2 = cur[a, 2]
-            cur[a, 0] = cur[a, 0] * d
-            cur[a, 1] = x1 * c + x2 * s
-            cur[a, 2] = x1 * (-s) + x2 * c
-        return True
-    if x == 0.0 and z == 0.0 and (y == 1.0 or y == -1.0):
-        c = np.cos(ang)
-        s = np.sin(ang) * y
-        d = (1.0 - c) + c
-        for a in range(3):
-            x0 = cur[a, 0]
-            x2 = cur[a, 2]
-            cur[a, 1] = cur[a, 1] * d
-            cur[a, 0] = x0 * c + x2 * (-s)
-            cur[a, 2] = x0 * s + x2 * c
-        return True
-    if x == 0.0 and y == 0.0 and (z == 1.0 or z == -1.0):
-        c = np.cos(ang)
-        s = np.sin(ang) * z
-        d = (1.0 - c) + c
-        for a in range(3):
-            x0 = cur[a, 0]
-            x1 = cur[a, 1]
-            cur[a, 2] = cur[a, 2] * d
-            cur[a, 0] = x0 * c + x1 * s
-            cur[a, 1] = x0 * (-s) + x1 * c
-        return True
-    return False
+        k, i, j, sg = 0, 1, 2, x
+    elif x == 0.0 and z == 0.0 and (y == 1.0 or y == -1.0):
+        k, i, j, sg = 1, 0, 2, -y
+    elif x == 0.0 and y == 0.0 and (z == 1.0 or z == -1.0):
+        k, i, j, sg = 2, 0, 1, z
+    else:
+        return False
+    c = np.cos(ang)
+    s = np.sin(ang) * sg
+    d = (1.0 - c) + c            # `_rot`'s t·a·a + c on the axis itself (1 within an ulp)
+    for a in range(3):
+        xi = cur[a, i]
+        xj = cur[a, j]
+        cur[a, k] = cur[a, k] * d
+        cur[a, i] = xi * c + xj * s
+        cur[a, j] = xi * (-s) + xj * c
+    return True
 
 
 @njit(cache=True)
@@ -285,6 +270,19 @@ def surface_z(x, y, bx0, bx1, by0, btop, wx0, wtop, margin):
     return wtop[w]
 
 
+@njit(cache=True, inline="always")
+def _nonzero_columns(M, r0, out) -> int:
+    """The columns of M with a nonzero entry in rows r0 and after, into out; their count."""
+    n = 0
+    for i in range(M.shape[1]):
+        for r in range(r0, M.shape[0]):
+            if M[r, i] != 0.0:
+                out[n] = i
+                n += 1
+                break
+    return n
+
+
 @njit(cache=True)
 def _ik_terms(q, theta_src, theta_scale, parents, offsets, dof_start, dof_count, dof_axis,
               dof_joint, anc, tips, seg_mass, seg_com, strength,
@@ -354,11 +352,7 @@ def _ik_terms(q, theta_src, theta_scale, parents, offsets, dof_start, dof_count,
                 g[i] += gvec[0] * Jq[0, i] + gvec[1] * Jq[1, i] + gvec[2] * Jq[2, i]
             if want_h:
                 # (a column of Jq that is all zero adds exactly 0: only the others)
-                nnz = 0
-                for i in range(Q):
-                    if Jq[0, i] != 0.0 or Jq[1, i] != 0.0 or Jq[2, i] != 0.0:
-                        nz[nnz] = i
-                        nnz += 1
+                nnz = _nonzero_columns(Jq, 0, nz)
                 for ii in range(nnz):
                     i = nz[ii]
                     for jj in range(nnz):
@@ -400,11 +394,7 @@ def _ik_terms(q, theta_src, theta_scale, parents, offsets, dof_start, dof_count,
                 for i in range(Q):
                     g[i] += -2.0 * w_seg * h * Jq[2, i]
                 if want_h:
-                    nnz = 0
-                    for i in range(Q):
-                        if Jq[2, i] != 0.0:
-                            nz[nnz] = i
-                            nnz += 1
+                    nnz = _nonzero_columns(Jq, 2, nz)
                     for ii in range(nnz):
                         i = nz[ii]
                         for jj in range(nnz):
