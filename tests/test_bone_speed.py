@@ -314,3 +314,26 @@ def test_arrow_solve_is_the_dense_solve(with_wrist):
     want[free] = np.linalg.solve(Hf, g[free])
     assert np.allclose(x, want, rtol=1e-10, atol=1e-12)
     assert np.all(x[~free] == 0.0)
+
+
+@pytest.mark.parametrize("side", ["R", "L"])
+def test_coordinate_axis_rotation_step_is_the_general_one(side):
+    """A rotation about ±x, ±y or ±z (every joint axis but the thumb's) mixes two columns
+    in place (`_axis_step`): the poses it gives are bit for bit those of the general
+    axis–angle product (the local-rotation path, which always takes the general one)."""
+    from pianocg_plugins.bone_solver.kinematics import fk_batch_kernel, points_batch_kernel
+
+    arm = build_arm(side)
+    kin = Kinematics(arm)
+    axes = np.abs(arm.dof_axis)
+    assert (np.isclose(axes.max(axis=1), 1.0)).sum() >= 20      # most axes take the fast step
+    rng = np.random.default_rng(11)
+    q = arm.lo + (arm.hi - arm.lo) * rng.random((300, arm.n_q))
+    th = kin.thetas(q)
+    fast = points_batch_kernel(th, *kin._geom)        # rotations not kept: the fast step
+    general, _, _ = fk_batch_kernel(th, *kin._geom)   # local rotations kept: the general one
+    assert np.array_equal(fast, general)
+    # and a pose is the one its joint angles say: the elbow is the upper arm's length away
+    # from the shoulder whatever the angles
+    d = np.linalg.norm(fast[:, 1] - fast[:, 0], axis=1)
+    assert np.allclose(d, d[0])
