@@ -115,13 +115,25 @@ def _cpu() -> float:
     return time.process_time() + ch.ru_utime + ch.ru_stime
 
 
-def _reference_loop() -> float:
-    """Seconds a fixed pure-Python loop takes here: the machine's speed at the moment
-    (NOTES.md gives it beside the figures it quotes)."""
-    t = time.perf_counter()
+def _loop() -> None:
     s = 0
     for i in range(5_000_000):
         s += i
+
+
+def _reference_loop() -> float:
+    """Seconds a fixed pure-Python loop takes here run on both cores at once (as the two
+    hands' processes run): the machine's speed at the moment (NOTES.md gives it beside
+    the figures it quotes)."""
+    import multiprocessing as mp
+
+    ctx = mp.get_context("fork")
+    t = time.perf_counter()
+    ps = [ctx.Process(target=_loop) for _ in range(2)]
+    for p in ps:
+        p.start()
+    for p in ps:
+        p.join()
     return time.perf_counter() - t
 
 
@@ -231,7 +243,7 @@ def main() -> int:
         print("  done-when (issue)     " + ("all met" if not bad else "NOT met: " + ", ".join(bad)))
         odd = [k for k, v in plausible.items() if not v]
         print("  plausibility (own)    " + ("all met" if not odd else "NOT met: " + ", ".join(odd)))
-    print(f"\nmachine speed: a fixed 5M-step Python loop took {ref0:.2f} s at the start, "
+    print(f"\nmachine speed: a fixed 5M-step Python loop on both cores took {ref0:.2f} s at the start, "
           f"{_reference_loop():.2f} s at the end")
     return 0
 
