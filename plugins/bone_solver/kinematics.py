@@ -476,9 +476,10 @@ def _arch_terms(q, theta_src, theta_scale, parents, offsets, dof_start, dof_coun
     """Σ_f w_f max(0, z_tip + arch − z_DIP)² plus w_lat Σ_f (how far the DIP and the
     distal middle of finger f lie outside [xlo_f, xhi_f], across its key)², its gradient
     and (if `want_h`) its Gauss-Newton Hessian: a finger on its key keeps its DIP `arch`
-    mm above its fingertip (an arched finger) and over its own key. A flat or collapsed distal phalanx has the DIP as low as
-    the tip, or lower: beside the tip over the key next to it, which the key's travel then
-    takes the DIP into (and before the strike, into its own key ahead of the tip)."""
+    mm above its fingertip (an arched finger) and over its own key. A flat or collapsed
+    distal phalanx has the DIP as low as the tip, or lower: beside the tip over the key
+    next to it, which the key's travel then takes the DIP into (and before the strike,
+    into its own key ahead of the tip)."""
     Q = q.shape[0]
     T = theta_src.shape[0]
     P, Rw, A, Loc = _pose(q, theta_src, theta_scale, parents, offsets, dof_start, dof_count,

@@ -1677,12 +1677,11 @@ class _Planner:
         return t_from + (np.arange(n) + 0.5) / n * (t_to - t_from)
 
     def _search(self, f, kind, t_from, t_to, bed, top_prev, v, anchor, ex, H0, carried):
-        """The via-point (H, phi) of one approach; `carried`: `_carried` at its
-        `_sample_times`."""
+        """The via-point (H, phi) of one approach; `carried`: its `_sample_times` and
+        `_carried` there."""
         st = self.st
         qidx = self.traj.chains[f][1]
-        ts = self._sample_times(t_from, t_to)
-        b, qb, Jp = carried
+        ts, b, qb, Jp = carried
         H0 = float(np.clip(H0, st.lift_min_mm, st.lift_max_mm))
         H, phi, _ = search_approach(
             H0, 0.45, st.multistart, st.iterations, int(self.rng.integers(2 ** 31)), kind,
@@ -1694,9 +1693,9 @@ class _Planner:
         return float(H), float(phi)
 
     def _gaps(self, engagements: list[Engagement]) -> list[tuple]:
-        """Per engagement, its approach: (long_gap, t_free, kind, t_from, t_to) — from the
-        free path (kind 1) after a long gap, else straight from the finger's previous key
-        (kind 0); t_free: where the free path before it starts (long gaps)."""
+        """Per engagement, its approach: (long_gap, t_free, t_from) — from the free path
+        after a long gap (t_free: where that free path starts), else straight from the
+        finger's previous key (t_from: its release); it ends at the strike."""
         out = []
         t_free = -np.inf
         prev: Engagement | None = None
@@ -1708,9 +1707,9 @@ class _Planner:
             if long_gap:
                 t0 = ts - LEAD_APPROACH_S if not np.isfinite(t_free) else \
                     max(ts - LEAD_APPROACH_S, t_free)
-                out.append((True, t_free, 1, t0, ts))
+                out.append((True, t_free, t0))
             else:
-                out.append((False, t_free, 0, prev.strike.release_s, ts))
+                out.append((False, t_free, prev.strike.release_s))
             prev = e
         return out
 
@@ -1722,18 +1721,18 @@ class _Planner:
         gaps = self._gaps(engagements)
         n = self.st.samples
         # the carried poses of all the finger's searches in one batch
-        b, qf, Jp = self._carried(f, np.concatenate([self._sample_times(g[3], g[4])
-                                                     for g in gaps]))
+        times = np.concatenate([self._sample_times(g[2], e.strike.time_s)
+                                for g, e in zip(gaps, engagements)])
+        batch = (times, *self._carried(f, times))
         prev: Engagement | None = None
-        for i, (e, (long_gap, t_free, _kind, t_from, _ts)) in enumerate(zip(engagements, gaps)):
+        for i, (e, (long_gap, t_free, t0)) in enumerate(zip(engagements, gaps)):
             s = e.strike
             v = s.speed_m_s * 1000.0
             ts = s.time_s
-            carried = tuple(np.ascontiguousarray(a[i * n:(i + 1) * n]) for a in (b, qf, Jp))
+            carried = tuple(np.ascontiguousarray(a[i * n:(i + 1) * n]) for a in batch)
             if prev is not None and long_gap:
                 self._rise_and_blend(pb, prev)
             if long_gap:
-                t0 = t_from
                 pb.free(t_free, t0)
                 H, phi = self._search(f, 1, t0, ts, 0.0, 0.0, v, (0.0, 0.0), (s.midi, -1),
                                       3.0 + 0.01 * v, carried)
