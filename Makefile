@@ -10,7 +10,7 @@ APT_PACKAGES := xvfb xauth libva-drm2 libva-x11-2 libxcb-icccm4 libxcb-image0 li
   libxcb-cursor0 libgl1 libegl1 libglx-mesa0 libosmesa6 libfontconfig1 libdbus-1-3 \
   fluidsynth fluid-soundfont-gm timgm6mb-soundfont
 
-.PHONY: run test bench system venv clean sample-sessions
+.PHONY: run test bench system venv clean sample-sessions lock
 
 system:
 	@missing=""; for p in $(APT_PACKAGES); do \
@@ -24,11 +24,23 @@ system:
 	  else echo "missing system packages (install them as root):$$missing"; fi; \
 	fi
 
-$(STAMP): pyproject.toml
+# The venv holds exactly the versions in requirements.lock (hash-checked); the package itself
+# goes in editable with no dependencies of its own, so nothing outside the lock is resolved.
+$(STAMP): pyproject.toml requirements.lock
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
-	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -e '.[test]'
+	$(BIN)/python -m pip install -q --require-hashes --no-deps -r requirements.lock
+	$(BIN)/python -m pip install -q --no-deps -e .
+	$(BIN)/python tools/check_lock.py requirements.lock
 	touch $(STAMP)
+
+# Refresh the lock from pyproject's ranges (the newest versions they admit today).
+lock:
+	test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	$(BIN)/python -m pip install -q pip-tools
+	$(BIN)/pip-compile -q --generate-hashes --strip-extras --allow-unsafe --no-emit-index-url \
+	  --no-emit-find-links --extra test -o requirements.lock pyproject.toml
+	sed -i 's|^#    pip-compile .*|#    make lock|' requirements.lock
+
 
 venv: $(STAMP)
 

@@ -373,23 +373,9 @@ def make_session(score: str | Path, out: str | Path, seconds: float | None = Non
     create_session(root, inputs, name=name or root.name,
                    piece=piece or _piece_name(model, recorded_name), truth=truth,
                    extra={"synth": synth_info})
-    _readable([score_path, root / "audio.wav", root / "session.toml",
-               *(root / rel for rel in truth.values()),
-               *(root / rel for rel in inputs.values())])
     return SynthResult(root, score_path, model, perf, rendering.event_onsets_s,
                        rendering.soundfont.name, rendering.preset, rendering.lead_ms,
                        rendering.residual_ms, take)
-
-
-def _readable(paths) -> None:
-    """Atomic writes leave files 0600 (mkstemp); session files are meant to be shared."""
-    import os
-
-    mask = os.umask(0)
-    os.umask(mask)
-    for p in paths:
-        if Path(p).is_file():
-            os.chmod(p, 0o666 & ~mask)
 
 
 def _piece_name(model: Score, recorded: str) -> str:
