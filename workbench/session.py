@@ -239,6 +239,15 @@ class Session:
                 return False
         return True
 
+    def is_current(self, stage_name: str, overrides: dict[str, Any] | None = None) -> bool:
+        """Whether `run_stage` would serve this stage from its run record (same version,
+        parameters, input hashes, and outputs as recorded) without running it."""
+        rec = self.record(stage_name)
+        if rec is None:
+            return False
+        return self._record_matches(self.registry.get(stage_name), rec,
+                                    self.stage_params(stage_name, overrides))
+
     # ------------------------------------------------------------------------- runs
     def missing_inputs(self, stage: type, planned: set[str] = frozenset()) -> list[str]:
         return [k for k in stage.inputs if not self.has(k) and k not in planned]

@@ -1,0 +1,102 @@
+"""Where a batch runs: an embedded `LocalCluster` sized for this machine, or an existing
+Dask cluster by its scheduler's address.
+
+The embedded cluster has one single-threaded worker *process* per core (stages hold the
+GIL in their Python parts, so threads would not run them side by side), a memory limit
+per worker (the machine's memory shared evenly: a worker past it is restarted by its
+nanny and its task retried elsewhere), and the numba/BLAS/OpenMP thread pools of each
+worker held to one thread so N workers never oversubscribe N cores.
+
+A worker that dies has its task retried by the scheduler; after `WORKER_DEATHS_ALLOWED`
+deaths on the same task the scheduler gives up on it and that session fails with a
+"worker died" error. On a cluster of one's own the scheduler's configuration decides
+(`distributed.scheduler.allowed-failures`, 3 by default).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from contextlib import contextmanager
+from dataclasses import dataclass
+from typing import Iterator
+
+from ..errors import InputError
+
+# each worker's thread pools: one thread (the worker's own task thread is the parallelism)
+WORKER_THREAD_ENV = {v: "1" for v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
+                                      "NUMBA_NUM_THREADS", "VECLIB_MAXIMUM_THREADS",
+                                      "NUMEXPR_NUM_THREADS")}
+WORKER_DEATHS_ALLOWED = 3
+CONNECT_TIMEOUT_S = 10.0
+DASHBOARD_ADDRESS = ":0"  # any free port: two batches on one machine never collide
+
+
+@dataclass
+class ClusterInfo:
+    """What the batch ran on, for the terminal and the JSON report."""
+
+    kind: str  # "local" or "scheduler"
+    address: str
+    workers: int
+    dashboard: str | None
+    memory_limit_bytes: int | None = None
+
+    def describe(self) -> str:
+        if self.kind == "local":
+            mem = (f", {self.memory_limit_bytes / 2**30:.1f} GiB each"
+                   if self.memory_limit_bytes else "")
+            return f"local cluster: {self.workers} worker process(es), 1 thread{mem}"
+        return f"scheduler {self.address}: {self.workers} worker(s)"
+
+
+def default_workers() -> int:
+    """One worker per core this process may use."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def memory_per_worker(workers: int) -> int:
+    """The machine's memory (or its cgroup limit) shared evenly between the workers."""
+    from distributed.system import MEMORY_LIMIT
+
+    return int(MEMORY_LIMIT // max(1, workers))
+
+
+@contextmanager
+def open_client(workers: int | None = None, scheduler: str | None = None) -> Iterator[tuple]:
+    """Yield `(client, ClusterInfo)`: a client of a new `LocalCluster` of `workers`
+    processes (default one per core), or of the running scheduler at `scheduler`.
+    An address no scheduler answers at is bad input (`InputError` naming it)."""
+    import dask
+    from distributed import Client, LocalCluster
+
+    if scheduler:
+        try:
+            client = Client(scheduler, timeout=CONNECT_TIMEOUT_S)
+        except (OSError, TimeoutError, ValueError) as exc:
+            reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            raise InputError(scheduler, f"no Dask scheduler answers at this address ({reason})") from None
+        try:
+            n = len(client.scheduler_info().get("workers", {}))
+            yield client, ClusterInfo("scheduler", scheduler, n, client.dashboard_link)
+        finally:
+            client.close()
+        return
+    n = workers or default_workers()
+    mem = memory_per_worker(n)
+    with dask.config.set({"distributed.scheduler.allowed-failures": WORKER_DEATHS_ALLOWED}):
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               memory_limit=mem, dashboard_address=DASHBOARD_ADDRESS,
+                               silence_logs=logging.CRITICAL, env=dict(WORKER_THREAD_ENV))
+        try:
+            client = Client(cluster)
+            try:
+                yield client, ClusterInfo("local", cluster.scheduler_address, n,
+                                          client.dashboard_link, mem)
+            finally:
+                client.close()
+        finally:
+            cluster.close()
