@@ -28,7 +28,7 @@ WORKER_THREAD_ENV = {v: "1" for v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS",
                                       "NUMBA_NUM_THREADS", "VECLIB_MAXIMUM_THREADS",
                                       "NUMEXPR_NUM_THREADS")}
 WORKER_DEATHS_ALLOWED = 3
-CONNECT_TIMEOUT_S = 10.0
+CONNECT_TIMEOUT_S = 5.0
 DASHBOARD_ADDRESS = ":0"  # any free port: two batches on one machine never collide
 
 
@@ -48,6 +48,16 @@ class ClusterInfo:
                    if self.memory_limit_bytes else "")
             return f"local cluster: {self.workers} worker process(es), 1 thread{mem}"
         return f"scheduler {self.address}: {self.workers} worker(s)"
+
+
+def dashboard_link(client) -> str | None:
+    """The Dask dashboard's address, or None when the scheduler serves none (the
+    dashboard needs bokeh, which the workbench does not install)."""
+    import importlib.util
+
+    if importlib.util.find_spec("bokeh") is None:
+        return None
+    return client.dashboard_link
 
 
 def default_workers() -> int:
@@ -95,7 +105,7 @@ def open_client(workers: int | None = None, scheduler: str | None = None) -> Ite
             client = Client(cluster)
             try:
                 yield client, ClusterInfo("local", cluster.scheduler_address, n,
-                                          client.dashboard_link, mem)
+                                          dashboard_link(client), mem)
             finally:
                 client.close()
         finally:
