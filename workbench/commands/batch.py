@@ -37,12 +37,17 @@ def add_parser(sub):
     return p
 
 
-def check_overrides(overrides: dict[str, dict[str, str]]) -> None:
-    """A --set naming an unknown stage or a value out of range is bad input for the batch."""
+def check_arguments(stages: list[str] | None, overrides: dict[str, dict[str, str]]) -> None:
+    """An unknown --stage, a --set naming an unknown stage or a value out of range is bad
+    input for the whole batch (not a failure of every session)."""
     from ..stages import make_params
 
     reg = registry()
     known = {s.name: s for s in reg.available()}
+    for name in stages or []:
+        if name not in known:
+            raise InputError(None, f"--stage names unknown stage '{name}' "
+                                   f"(known: {', '.join(sorted(known))})")
     for stage, values in overrides.items():
         if stage not in known:
             raise InputError(None, f"--set names unknown stage '{stage}'")
@@ -62,7 +67,7 @@ def run(args) -> int:
     if args.workers is not None and args.workers < 1:
         raise InputError(None, "--workers must be at least 1")
     overrides = parse_sets(args.sets)
-    check_overrides(overrides)
+    check_arguments(args.stage, overrides)
     roots = find_sessions(args.sessions)
     plans = [plan_session(r, label, args.stage, overrides, args.force)
              for r, label in zip(roots, session_labels(roots))]
