@@ -64,10 +64,25 @@ class BatchResult:
     cluster: ClusterInfo | None
     wall_s: float
     cancelled: bool = False
+    started_at: float = 0.0  # time.time() when the batch began
 
     @property
     def all_ok(self) -> bool:
         return not self.cancelled and all(s.status == "ok" for s in self.sessions)
+
+    def usage(self) -> dict[str, float] | None:
+        """Where the wall time went, from the workers' own clocks: `startup_s` (batch start
+        to the first task's start: planning, cluster start, worker imports) and `busy`
+        (the share of workers × the time from the first task's start to the last one's
+        end spent inside tasks). None when no task ran."""
+        runs = [o for s in self.sessions for o in s.outcomes.values()
+                if o.started is not None and o.finished is not None]
+        if not runs or self.cluster is None or not self.cluster.workers:
+            return None
+        first, last = min(o.started for o in runs), max(o.finished for o in runs)
+        busy = sum(o.finished - o.started for o in runs)
+        span = max(last - first, 1e-9) * self.cluster.workers
+        return {"startup_s": first - self.started_at, "busy": min(1.0, busy / span)}
 
 
 def run_batch(plans: list[SessionPlan], overrides: dict[str, dict[str, Any]] | None = None,
@@ -76,7 +91,7 @@ def run_batch(plans: list[SessionPlan], overrides: dict[str, dict[str, Any]] | N
     """Run the planned sessions on Dask (a new `LocalCluster` of `workers` processes, or
     the cluster at `scheduler`) and return every session's outcome. A batch whose every
     stage is served from its records starts no local cluster."""
-    t0 = time.perf_counter()
+    t0, started_at = time.perf_counter(), time.time()
     overrides = overrides or {}
     results = [SessionResult(p) for p in plans]
     for r in results:
@@ -90,7 +105,7 @@ def run_batch(plans: list[SessionPlan], overrides: dict[str, dict[str, Any]] | N
             for r in results:
                 for o in r.outcomes.values():
                     events.outcome(o)
-        return BatchResult(results, None, time.perf_counter() - t0)
+        return BatchResult(results, None, time.perf_counter() - t0, started_at=started_at)
     with open_client(workers, scheduler) as (client, info):
         if events:
             events.started(info, plans)
@@ -103,7 +118,7 @@ def run_batch(plans: list[SessionPlan], overrides: dict[str, dict[str, Any]] | N
             r.outcomes.setdefault(sp.name, StageOutcome(r.plan.label, sp.name, "cancelled",
                                                         error="cancelled"))
         r.outcomes = {sp.name: r.outcomes[sp.name] for sp in r.plan.stages}
-    return BatchResult(results, info, time.perf_counter() - t0, cancelled)
+    return BatchResult(results, info, time.perf_counter() - t0, cancelled, started_at)
 
 
 def _follow(client, pending: list, overrides: dict, force: bool,

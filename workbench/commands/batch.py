@@ -78,7 +78,10 @@ def run(args) -> int:
     print(format_table(rows))
     if args.summary:
         write_csv(args.summary, rows)
-    print(monitor.status_line() + f"; {result.wall_s:.1f} s", file=sys.stderr)
+    usage = result.usage()
+    how = (f" (first task {usage['startup_s']:.1f} s in, workers busy {usage['busy'] * 100:.0f} % "
+           "from then on)" if usage else "")
+    print(monitor.status_line() + f"; {result.wall_s:.1f} s{how}", file=sys.stderr)
     if result.cancelled:
         return 130
     failed = [s for s in result.sessions if s.status != "ok"]
