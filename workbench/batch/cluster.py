@@ -64,6 +64,44 @@ class ClusterInfo:
         return f"scheduler {self.address}: {self.workers} worker(s)"
 
 
+def ignore_interrupt_plugin():
+    """A Dask worker plugin for the embedded cluster's workers: Ctrl-C in the terminal
+    reaches every process of its group, and the batch's client cancels the batch itself
+    (`runner`); a worker that took the interrupt too would die mid-task with a traceback
+    and be restarted by its nanny. (Workers spawned while SIGINT is ignored start ignoring
+    it; a worker restarted later gets this plugin.) Built on call: `distributed` is
+    imported only when a cluster is used, so a batch served from its records starts fast."""
+    from distributed.diagnostics.plugin import WorkerPlugin
+
+    class IgnoreInterrupt(WorkerPlugin):
+        name = "pianocg-ignore-interrupt"
+
+        def setup(self, worker) -> None:
+            import signal
+            import threading
+
+            if threading.current_thread() is threading.main_thread():
+                signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+    return IgnoreInterrupt()
+
+
+@contextmanager
+def _interrupt_ignored() -> Iterator[None]:
+    """SIGINT ignored while worker processes are spawned (they inherit it), then restored."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
 def dashboard_link(client) -> str | None:
     """The Dask dashboard's address, or None when the scheduler serves none (the
     dashboard needs bokeh, which the workbench does not install)."""
@@ -113,12 +151,14 @@ def open_client(workers: int | None = None, scheduler: str | None = None) -> Ite
     mem = memory_per_worker(n)
     with dask.config.set({"distributed.scheduler.allowed-failures": WORKER_DEATHS_ALLOWED,
                           "distributed.nanny.pre-spawn-environ": _pre_spawn_environ()}):
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                               memory_limit=mem, dashboard_address=DASHBOARD_ADDRESS,
-                               silence_logs=logging.CRITICAL, env=dict(WORKER_THREAD_ENV))
+        with _interrupt_ignored():
+            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                   memory_limit=mem, dashboard_address=DASHBOARD_ADDRESS,
+                                   silence_logs=logging.CRITICAL, env=dict(WORKER_THREAD_ENV))
         try:
             client = Client(cluster)
             try:
+                client.register_plugin(ignore_interrupt_plugin())
                 yield client, ClusterInfo("local", cluster.scheduler_address, n,
                                           dashboard_link(client), mem)
             finally:

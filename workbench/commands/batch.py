@@ -9,6 +9,7 @@ failed on its own bad input; 1 when a session failed for another reason; 130 on 
 from __future__ import annotations
 
 import sys
+import time
 
 from ..errors import InputError
 from ..stages import registry
@@ -64,6 +65,7 @@ def run(args) -> int:
     from ..batch.summary import format_table, summary_rows, write_csv
     from ..batch.targets import find_sessions, session_labels
 
+    t0 = time.perf_counter()
     if args.workers is not None and args.workers < 1:
         raise InputError(None, "--workers must be at least 1")
     overrides = parse_sets(args.sets)
@@ -81,7 +83,7 @@ def run(args) -> int:
     usage = result.usage()
     how = (f" (first task {usage['startup_s']:.1f} s in, workers busy {usage['busy'] * 100:.0f} % "
            "from then on)" if usage else "")
-    print(monitor.status_line() + f"; {result.wall_s:.1f} s{how}", file=sys.stderr)
+    print(monitor.status_line() + f"; {time.perf_counter() - t0:.1f} s{how}", file=sys.stderr)
     if result.cancelled:
         return 130
     failed = [s for s in result.sessions if s.status != "ok"]
