@@ -104,7 +104,7 @@ class BatchMonitor:
                 r.state, r.error = "failed", f"{outcome.stage}: {outcome.error}"
                 self._say(f"{r.label}: failed: {r.error}")
             elif outcome.status == "cancelled" and r.state != "failed":
-                r.state = "cancelled"
+                r.state, r.stage = "cancelled", None
             self._draw(force=True)
 
     def close(self) -> None:

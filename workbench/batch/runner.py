@@ -50,7 +50,7 @@ class SessionResult:
         for o in self.outcomes.values():
             if o.status == "failed":
                 return f"{o.stage}: {o.error}"
-        return None
+        return "cancelled" if self.status == "cancelled" else None
 
     @property
     def input_error(self) -> bool:
@@ -115,9 +115,12 @@ def run_batch(plans: list[SessionPlan], overrides: dict[str, dict[str, Any]] | N
         cancelled = _follow(client, pending, overrides, force, events)
     for r in results:  # what never reported (cancelled before it ran) is cancelled
         for sp in r.plan.stages:
-            r.outcomes.setdefault(sp.name, StageOutcome(r.plan.label, sp.name, "cancelled",
-                                                        error="cancelled"))
-        r.outcomes = {sp.name: r.outcomes[sp.name] for sp in r.plan.stages}
+            if sp.name not in r.outcomes and not r.plan.error:
+                r.outcomes[sp.name] = StageOutcome(r.plan.label, sp.name, "cancelled",
+                                                   error="cancelled")
+                if events:
+                    events.outcome(r.outcomes[sp.name])
+        r.outcomes = {sp.name: r.outcomes[sp.name] for sp in r.plan.stages if sp.name in r.outcomes}
     return BatchResult(results, info, time.perf_counter() - t0, cancelled, started_at)
 
 
