@@ -12,5 +12,5 @@ never learn they run on a cluster. Modules, one job each:
   running scheduler;
 * `runner`   — submits the graph, follows it, cancels it cleanly;
 * `monitor`  — the terminal progress display;
-* `summary`  — the per-session table (CSV, printed) and the JSON report.
+* `summary`  — the per-session table (CSV, and printed at the end).
 """

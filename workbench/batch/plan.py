@@ -20,6 +20,8 @@ from ..session import Session
 
 @dataclass
 class StagePlan:
+    """One stage of one session in the batch."""
+
     name: str
     deps: list[str]  # stages of the same session whose outputs this one reads
     served: bool  # up to date: served from its run record without a task
@@ -27,6 +29,8 @@ class StagePlan:
 
 @dataclass
 class SessionPlan:
+    """One session of the batch: its stages in dependency order, or why it cannot run."""
+
     root: Path  # absolute: workers resolve it on the shared filesystem
     label: str
     stages: list[StagePlan] = field(default_factory=list)
@@ -49,9 +53,7 @@ def plan_session(root: Path, label: str, stage_names: list[str] | None,
         producers = {k: s.name for s in todo for k in s.outputs}
         served: set[str] = set()
         for s in todo:
-            for name, values in overrides.items():
-                if name == s.name:
-                    session.stage_params(name, values)  # range-checked here, not on a worker
+            session.stage_params(s.name, overrides.get(s.name))  # checked here, not on a worker
             deps = sorted({producers[k] for k in (*s.inputs, *s.optional_inputs)
                            if k in producers and producers[k] != s.name})
             ok = (not force and all(d in served for d in deps)
