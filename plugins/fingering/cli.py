@@ -73,6 +73,7 @@ def run_cli(args) -> int:
         tempo_bpm=float(args.tempo or 0.0),
         dynamic=args.dynamic or "score",
         keep_given=bool(getattr(args, "keep_given", False)),
+        model=getattr(args, "model", None) or "learned",
         cost_table=getattr(args, "cost_table", None) or "")
     if params.tempo_bpm < 0:
         raise InputError(None, f"--tempo {args.tempo}: must be positive")

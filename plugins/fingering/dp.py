@@ -22,6 +22,7 @@ import numpy as np
 
 from .costs import (BIG, RULES, TRIPLE_RULES, CostModel, chord_costs, note_costs, pair_costs,
                     triple_costs)
+from .learned import LearnedModel
 from .measured import MeasuredTable
 from .problem import STATES, HandEvent, HandProblem, chord_table
 
@@ -138,8 +139,26 @@ def _mono_inputs(hp: HandProblem, idx: np.ndarray) -> dict:
                 chord=np.zeros(25 * n, bool), leap=r(np.abs(xb - xa)))
 
 
-def solve_hand(hp: HandProblem, model: CostModel, table: MeasuredTable | None = None,
-               tempo_bpm: float = 100.0) -> HandSolution | None:
+@dataclass
+class HandTerms:
+    """The ergonomic costs of one hand's problem, before any learned table is mixed in:
+    per-event states and costs, every transition's flat (state_a, state_b, note_a,
+    note_b) inputs and costs, and the three-note tensors. Solving with several learned
+    tables (cross-validation) reuses them."""
+
+    states: list[np.ndarray]
+    unary: list[np.ndarray]
+    flat: dict
+    total: np.ndarray             # ergonomic cost per flat entry (measured table applied)
+    order: list[int]              # transition index of each flat segment
+    sizes: list[int]
+    tri: list[np.ndarray | None]
+    hand: int
+
+
+def hand_terms(hp: HandProblem, model: CostModel, table: MeasuredTable | None = None,
+               tempo_bpm: float = 100.0) -> HandTerms | None:
+    """Every cost of one hand's problem under the ergonomic (or measured) model."""
     if not hp.events:
         return None
     states, unary = _cached_states(hp, model)
@@ -158,7 +177,7 @@ def solve_hand(hp: HandProblem, model: CostModel, table: MeasuredTable | None = 
     sizes = [25] * len(mono_idx) + [
         len(states[i]) * len(states[i + 1]) * states[i].shape[1] * states[i + 1].shape[1]
         for i in other_idx]
-    trans: list[np.ndarray] = []
+    flat, total = {}, np.zeros(0)
     if chunks:
         keys = chunks[0].keys()
         flat = {k: np.concatenate([c[k] for c in chunks]) for k in keys}
@@ -167,16 +186,45 @@ def solve_hand(hp: HandProblem, model: CostModel, table: MeasuredTable | None = 
                            leap=flat["leap"], sa=flat["sa"], sb=flat["sb"])
         total = sum(parts.values())
         total = _measured_override(total, flat, hp.hand, table, tempo_bpm)
-        trans = [None] * n_tr
-        start = 0
-        for i, n in zip(order, sizes):
-            sa, sb = states[i], states[i + 1]
-            m = total[start:start + n].reshape(len(sa), len(sb), -1)
-            trans[i] = m[..., 0] if m.shape[-1] == 1 else np.where(m.max(-1) >= BIG, BIG, m.mean(-1))
-            start += n
     tri = triple_tensors(hp, states, model)
+    return HandTerms(list(states), list(unary), flat, total, order, sizes, tri, hp.hand)
+
+
+def _scaled(c: np.ndarray, w: float) -> np.ndarray:
+    """w × an ergonomic cost, an impossible one (≥ BIG) left impossible."""
+    return np.where(c >= BIG, c, w * c)
+
+
+def solve_terms(terms: HandTerms, learned: LearnedModel | None = None) -> HandSolution:
+    """The exact Viterbi over a hand's costs; with a learned model, its −log P on every
+    transition plus its ergonomic weight × the ergonomic costs (`learned.py`)."""
+    states, unary, total, tri = terms.states, terms.unary, terms.total, terms.tri
+    if learned is not None:
+        w = learned.weights.ergonomic
+        unary = [_scaled(u, w) for u in unary]
+        tri = [None if g is None else w * g for g in tri]
+        if len(total):
+            f = terms.flat
+            interval = f["sb"] - f["sa"]  # semitones in the mirrored frame
+            lc = learned.lookup(f["fa"], f["fb"], interval, f["ba"], f["bb"])
+            total = np.where(total >= BIG, BIG, w * total + lc)
+    n_tr = len(states) - 1
+    trans: list[np.ndarray] = [None] * n_tr
+    start = 0
+    for i, n in zip(terms.order, terms.sizes):
+        sa, sb = states[i], states[i + 1]
+        m = total[start:start + n].reshape(len(sa), len(sb), -1)
+        trans[i] = m[..., 0] if m.shape[-1] == 1 else np.where(m.max(-1) >= BIG, BIG, m.mean(-1))
+        start += n
     choice, cost = viterbi2(list(unary), trans, tri)
     return HandSolution(list(states), list(unary), trans, choice, cost, tri)
+
+
+def solve_hand(hp: HandProblem, model: CostModel, table: MeasuredTable | None = None,
+               tempo_bpm: float = 100.0, learned: LearnedModel | None = None
+               ) -> HandSolution | None:
+    terms = hand_terms(hp, model, table, tempo_bpm)
+    return None if terms is None else solve_terms(terms, learned)
 
 
 _F3 = np.indices((5, 5, 5)).reshape(3, -1) + 1  # every (f1, f2, f3)
@@ -270,9 +318,11 @@ def viterbi(unary: list[np.ndarray], trans: list[np.ndarray]) -> tuple[np.ndarra
     return path, float(v[path[-1]])
 
 
-def transition_breakdown(hp: HandProblem, sol: HandSolution, i: int, model: CostModel) -> dict:
+def transition_breakdown(hp: HandProblem, sol: HandSolution, i: int, model: CostModel,
+                         learned: LearnedModel | None = None) -> dict:
     """Cost of the chosen transition from hand event i to i+1, split by rule, plus the
-    per-state costs of event i+1 (for the app's cost-breakdown popup)."""
+    per-state costs of event i+1 (for the app's cost-breakdown popup). With a learned
+    model the rules are scaled by its ergonomic weight and "learned" is its −log P."""
     a, b = hp.events[i], hp.events[i + 1]
     sa = sol.states[i][sol.choice[i]][None, :]
     sb = sol.states[i + 1][sol.choice[i + 1]][None, :]
@@ -297,6 +347,11 @@ def transition_breakdown(hp: HandProblem, sol: HandSolution, i: int, model: Cost
     vc, _ = chord_costs(xs, sb, b.loud, model)
     out["chord_span"] = float(vc[0])
     out["note"] = float(note_costs(xs, b.black[None, :], sb, b.loud, model).sum())
+    if learned is not None:
+        w = learned.weights.ergonomic
+        out = {k: (v if v >= BIG else w * v) for k, v in out.items()}
+        out["learned"] = float(np.mean(learned.lookup(inp["fa"], inp["fb"], inp["sb"] - inp["sa"],
+                                                      inp["ba"], inp["bb"])))
     out["total"] = float(sol.trans[i][sol.choice[i], sol.choice[i + 1]]
                          + sol.unary[i + 1][sol.choice[i + 1]] + tri_total)
     return out

@@ -21,6 +21,7 @@ from workbench.stages import Problem
 
 from .costs import BIG, CostModel
 from .dp import HandSolution, solve_hand, transition_breakdown
+from .learned import LearnedModel
 from .measured import MeasuredTable
 from .problem import Prepared, prepare_problem
 
@@ -41,7 +42,8 @@ class FingeringSolver:
 
     def __init__(self, score: Score, model: CostModel | None = None, tempo_bpm: float = 0.0,
                  dynamic: str = "score", use_given: bool = True,
-                 table: MeasuredTable | None = None, costly_threshold: float = COSTLY_DEFAULT):
+                 table: MeasuredTable | None = None, costly_threshold: float = COSTLY_DEFAULT,
+                 learned: LearnedModel | None = None):
         self.score = score
         self.model = model or CostModel()
         self.tempo_bpm = tempo_bpm
@@ -49,6 +51,7 @@ class FingeringSolver:
         self.use_given = use_given
         self.table = table
         self.costly_threshold = costly_threshold
+        self.learned = learned  # None: the ergonomic (or measured) model alone
         self.last: SolveResult | None = None
         self._prepared: Prepared | None = None
         self._pins: dict[int, int] = {}
@@ -74,7 +77,7 @@ class FingeringSolver:
         total = 0.0
         for hand in (RIGHT, LEFT):
             hp = prep.hands[hand]
-            sol = solve_hand(hp, self.model, self.table, prep.tempo_bpm)
+            sol = solve_hand(hp, self.model, self.table, prep.tempo_bpm, self.learned)
             hands[hand] = sol
             if sol is None:
                 continue
@@ -97,7 +100,7 @@ class FingeringSolver:
                         message=f"event {b.event}, {side} hand: no possible transition "
                                 f"(given fingers force an impossible span or crossing)"))
                 elif c > self.costly_threshold:
-                    bd = transition_breakdown(hp, sol, i, self.model)
+                    bd = transition_breakdown(hp, sol, i, self.model, self.learned)
                     worst = max((k for k in bd if k not in ("total", "impossible")),
                                 key=lambda k: bd[k])
                     problems.append(Problem(
@@ -147,7 +150,7 @@ class FingeringSolver:
             if any(note_index in ids for ids in ev.keys):
                 if j == 0:
                     return {}
-                return transition_breakdown(hp, sol, j - 1, self.model)
+                return transition_breakdown(hp, sol, j - 1, self.model, self.learned)
         raise IndexError(note_index)
 
 

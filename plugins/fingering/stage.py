@@ -13,11 +13,13 @@ from workbench.stages import Param, Progress, Stage, StageResult
 
 from .check import violations
 from .costs import CostModel
+from .learned import builtin_model, is_learned_table, table_from_toml
 from .measured import load_table
 from .problem import is_pig_source
 from .solver import COSTLY_DEFAULT, FingeringSolver
 
 DYNAMICS = ("score", "pp", "p", "mp", "mf", "f", "ff")
+MODELS = ("learned", "ergonomic")
 
 
 @dataclass
@@ -29,8 +31,12 @@ class FingeringParams:
     keep_given: Annotated[bool, Param("treat fingers of a PIG input as constraints "
                                       "(MusicXML fingering marks always are)")] = False
     use_marks: Annotated[bool, Param("treat MusicXML fingering marks as constraints")] = True
-    cost_table: Annotated[str, Param("measured cost table (CSV or TOML [[cost]]), or a TOML "
-                                     "[weights] file for the default model; empty = default")] = ""
+    model: Annotated[str, Param("cost model: 'learned' (from fingered editions, with the "
+                                "ergonomic model as prior) or 'ergonomic' (the hand-set rules)",
+                                choices=MODELS)] = "learned"
+    cost_table: Annotated[str, Param("learned table (TOML from fingering-train), measured cost "
+                                     "table (CSV or TOML [[cost]]), or a TOML [weights] file for "
+                                     "the ergonomic model; empty = the built-in model")] = ""
     costly_threshold: Annotated[float, Param("report transitions costing more than this",
                                              unit="points", min=0.0, max=1000.0)] = COSTLY_DEFAULT
     pins: Annotated[str, Param("fingers set by hand, as constraints: NOTE:FINGER, … (note index "
@@ -66,7 +72,9 @@ def solver_for(score: Score, params: FingeringParams) -> FingeringSolver:
     """The solver the stage uses, for the app to re-solve with pins and ask for breakdowns."""
     if not isinstance(score, Score) or not score.events:
         raise InputError(getattr(score, "source", None) or None, "score holds no notes")
-    model, table = CostModel(), None
+    if params.model not in MODELS:
+        raise InputError(None, f"model {params.model!r}: must be one of {', '.join(MODELS)}")
+    model, table, learned = CostModel(), None, None
     if params.cost_table:
         path = params.cost_table
         if path.lower().endswith(".toml"):
@@ -77,15 +85,20 @@ def solver_for(score: Score, params: FingeringParams) -> FingeringSolver:
                 data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
             except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
                 raise InputError(path, f"not a readable TOML file ({exc})") from None
-            if "weights" in data:
-                model = CostModel.from_toml(path)
-            if "cost" in data or "weights" not in data:
-                table = load_table(path)
+            if is_learned_table(data):
+                learned = table_from_toml(path, data)
+            else:
+                if "weights" in data:
+                    model = CostModel.from_toml(path)
+                if "cost" in data or "weights" not in data:
+                    table = load_table(path)
         else:
             table = load_table(path)
+    elif params.model == "learned":
+        learned = builtin_model()
     use_given = params.keep_given if is_pig_source(score) else params.use_marks
     return FingeringSolver(score, model, params.tempo_bpm, params.dynamic, use_given, table,
-                           params.costly_threshold)
+                           params.costly_threshold, learned)
 
 
 class Fingering(Stage):
@@ -129,7 +142,7 @@ class Fingering(Stage):
             "tempo_bpm": res.fingering.meta.get("tempo_bpm"),
             "dynamic": params.dynamic,
             "cost": res.cost,
-            "cost_table": params.cost_table or "default (Parncutt 1997 / Jacobs 2001, ours)",
+            "cost_table": params.cost_table or (f"built-in {params.model} model"),
             "hard_rule_violations": len(bad),
             "costly_transitions": sum(p.kind == "costly_transition" for p in res.problems),
             "impossible": sum(p.kind == "impossible" for p in res.problems),

@@ -3,5 +3,5 @@
 The list below is the order `pianocg --help` shows them in (DESIGN §5).
 """
 
-COMMANDS = ["open", "run", "snapshot", "onsets", "fingering", "model_from", "label",
+COMMANDS = ["open", "run", "snapshot", "onsets", "fingering", "fingering_train", "model_from", "label",
             "animate", "sync", "synth"]

@@ -1,4 +1,4 @@
-"""`pianocg fingering SCORE... -o OUT [--tempo BPM] [--dynamic pp..ff] [--keep-given] [--report R.json]`"""
+"""`pianocg fingering SCORE... -o OUT [--tempo BPM] [--dynamic pp..ff] [--keep-given] [--model M] [--cost-table T] [--report R.json]`"""
 
 from __future__ import annotations
 
@@ -15,8 +15,12 @@ def add_parser(sub):
                    help="loudness for the cost model (default: the score's dynamics)")
     p.add_argument("--keep-given", action="store_true",
                    help="treat fingers given in the input (PIG finger column) as constraints")
+    p.add_argument("--model", default=None, choices=["learned", "ergonomic"],
+                   help="cost model: learned from fingered editions (default) or the hand-set "
+                        "ergonomic rules")
     p.add_argument("--cost-table", metavar="T", default=None,
-                   help="measured cost table (CSV, or TOML [[cost]]) or TOML [weights]")
+                   help="learned table (fingering-train), measured cost table (CSV, or TOML "
+                        "[[cost]]) or TOML [weights]")
     p.add_argument("--report", metavar="R.json")
     return p
 

@@ -1,0 +1,164 @@
+"""A fingering cost model learned from fingered editions: a Markov model over finger pairs
+× interval × key colours, per hand in the mirrored frame, with the ergonomic model as its
+prior and as a weighted term that keeps the hard rules and the tempo/loudness inputs.
+
+For a transition from key a (finger fa) to key b (finger fb) of one hand the learned cost
+is −log P(fb | fa, interval, colours), where the interval is in semitones in the hand's
+mirrored frame (positive = away from the thumb side), clipped to ±`MAX_INTERVAL`, and the
+colours are those of the two keys (white/black). The probabilities are counts from the
+corpus smoothed towards the ergonomic prior (a Dirichlet prior of strength κ):
+
+    P(fb | ctx) = (N(fa, fb, ctx) + κ · Q(fb | fa, ctx)) / (N(fa, ctx) + κ),
+    Q(fb | fa, ctx) ∝ exp(−c_erg(fa, fb; ctx) / T)
+
+with c_erg the default ergonomic cost (`costs.pair_costs`) at the reference condition, so
+what the corpus never shows is costed as the ergonomic model would. The DP adds
+
+    cost = −log P + ergonomic · c_erg(tempo, loudness)
+
+on every transition (chord transitions: the mean over the note pairs, as the default
+model does), and `ergonomic` × the ergonomic per-note, within-chord and three-note costs.
+The ergonomic term carries the tempo and loudness dependence of the paper and every
+impossible transition stays impossible (`costs.BIG`): the hard rules are untouched.
+
+This module holds the model and its table format; `training.py` fits it.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+
+from workbench.errors import InputError
+
+MAX_INTERVAL = 16          # semitones; wider intervals share the end bins
+N_BINS = 2 * MAX_INTERVAL + 1
+COLOURS = ("ww", "wb", "bw", "bb")  # colour of key a, then key b
+TABLE_KIND = "learned finger-pair Markov model"
+BUILTIN_PATH = Path(__file__).resolve().parent / "learned_table.toml"
+
+
+@dataclass(frozen=True)
+class LearnedWeights:
+    """How the counts and the ergonomic model are mixed (chosen by cross-validation on
+    the training collections only, `benchmarks/fingering_pd.py`)."""
+
+    prior_strength: float = 4.0      # κ: pseudo-counts of the ergonomic prior per context
+    prior_temperature: float = 3.0   # T: points of ergonomic cost per e-fold of probability
+    ergonomic: float = 0.2           # weight of the ergonomic costs beside −log P
+
+
+def interval_bin(interval) -> np.ndarray:
+    """Index of the interval bin (semitones, mirrored frame) in the table's third axis."""
+    return np.clip(np.asarray(interval, int), -MAX_INTERVAL, MAX_INTERVAL) + MAX_INTERVAL
+
+
+def colour_index(black_a, black_b) -> np.ndarray:
+    """0 ww, 1 wb, 2 bw, 3 bb (`COLOURS`)."""
+    return 2 * np.asarray(black_a, int) + np.asarray(black_b, int)
+
+
+@dataclass
+class LearnedModel:
+    """`cost[fa-1, fb-1, interval_bin, colour]` = −log P(fb | fa, interval, colours)."""
+
+    cost: np.ndarray
+    weights: LearnedWeights = field(default_factory=LearnedWeights)
+    pairs: int = 0            # finger pairs counted in training
+    source: str = ""
+
+    def lookup(self, fa, fb, interval, black_a, black_b) -> np.ndarray:
+        """Learned cost of arrays of transitions (fingers 1..5, mirrored semitones)."""
+        return self.cost[np.asarray(fa, int) - 1, np.asarray(fb, int) - 1,
+                         interval_bin(interval), colour_index(black_a, black_b)]
+
+
+def write_table(path: str | Path, model: LearnedModel, credits: list[str] | None = None) -> None:
+    """The model as TOML: a `[learned]` header (kind, weights, counts) and one `[[cost]]`
+    row per finger pair × interval × colours, costs written exactly (float repr), so a
+    table read back gives bit-identical costs."""
+    lines = ["# A fingering cost table learned by `pianocg fingering-train`.",
+             "# cost = -log P(finger_b | finger_a, interval, keys); interval in semitones,",
+             "# positive away from the thumb side (up for the right hand, down for the left);",
+             "# keys = colours of the two keys (w white, b black); |interval| >= "
+             f"{MAX_INTERVAL} shares the end rows."]
+    for c in credits or []:
+        lines.append(f"# {c}")
+    w = asdict(model.weights)
+    lines += ["", "[learned]", f'kind = "{TABLE_KIND}"', f"pairs = {int(model.pairs)}",
+              f"max_interval = {MAX_INTERVAL}"]
+    lines += [f"{k} = {float(v)!r}" for k, v in w.items()]
+    for fa in range(5):
+        for fb in range(5):
+            for ib in range(N_BINS):
+                for ci, col in enumerate(COLOURS):
+                    lines += ["", "[[cost]]",
+                              f"finger_a = {fa + 1}", f"finger_b = {fb + 1}",
+                              f"interval = {ib - MAX_INTERVAL}", f'keys = "{col}"',
+                              f"cost = {float(model.cost[fa, fb, ib, ci])!r}"]
+    Path(path).write_text("\n".join(lines) + "\n", encoding="utf-8")
+
+
+def is_learned_table(data: dict) -> bool:
+    return isinstance(data.get("learned"), dict)
+
+
+def table_from_toml(path: str | Path, data: dict | None = None) -> LearnedModel:
+    """Read a learned table (see `write_table`); every context must be complete."""
+    path = Path(path)
+    if data is None:
+        try:
+            data = tomllib.loads(path.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+            raise InputError(path, f"not a readable TOML cost table ({exc})") from None
+    head = data.get("learned")
+    if not isinstance(head, dict):
+        raise InputError(path, "a learned cost table needs a [learned] header")
+    if int(head.get("max_interval", MAX_INTERVAL)) != MAX_INTERVAL:
+        raise InputError(path, f"max_interval must be {MAX_INTERVAL}")
+    known = {f.name for f in fields(LearnedWeights)}
+    try:
+        weights = LearnedWeights(**{k: float(v) for k, v in head.items() if k in known})
+    except (TypeError, ValueError):
+        raise InputError(path, "[learned] weights must be numbers") from None
+    if not all(np.isfinite(v) and v >= 0 for v in asdict(weights).values()):
+        raise InputError(path, "[learned] weights must be non-negative numbers")
+    rows = data.get("cost")
+    if not isinstance(rows, list) or not rows:
+        raise InputError(path, "a learned cost table needs [[cost]] rows")
+    cost = np.full((5, 5, N_BINS, 4), np.nan)
+    for i, r in enumerate(rows, start=1):
+        try:
+            fa, fb, iv = int(r["finger_a"]), int(r["finger_b"]), int(r["interval"])
+            ci = COLOURS.index(str(r["keys"]))
+            c = float(r["cost"])
+        except (KeyError, ValueError, TypeError):
+            raise InputError(path, f"row {i}: needs finger_a, finger_b, interval, "
+                                   f"keys (ww/wb/bw/bb) and cost") from None
+        if not (1 <= fa <= 5 and 1 <= fb <= 5):
+            raise InputError(path, f"row {i}: fingers must be 1..5")
+        if abs(iv) > MAX_INTERVAL:
+            raise InputError(path, f"row {i}: interval {iv} beyond ±{MAX_INTERVAL}")
+        if not np.isfinite(c) or c < 0:
+            raise InputError(path, f"row {i}: cost must be a non-negative number")
+        cost[fa - 1, fb - 1, iv + MAX_INTERVAL, ci] = c
+    missing = int(np.isnan(cost).sum())
+    if missing:
+        raise InputError(path, f"{missing} of {cost.size} finger pair × interval × keys "
+                               f"rows are missing")
+    return LearnedModel(cost, weights, int(head.get("pairs", 0)), str(path))
+
+
+_BUILTIN: LearnedModel | None = None
+
+
+def builtin_model() -> LearnedModel:
+    """The learned model that ships with the project (trained on the public-domain
+    fingered editions of the Mutopia Project; see the table's header for credits)."""
+    global _BUILTIN
+    if _BUILTIN is None:
+        _BUILTIN = table_from_toml(BUILTIN_PATH)
+    return _BUILTIN

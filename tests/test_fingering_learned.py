@@ -1,0 +1,138 @@
+"""The learned fingering cost model: training from fingered PIG files, the table format and
+its round trip, hard rules and tempo/loudness inputs under it, `pianocg fingering-train`."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from workbench.cli import main as cli_main
+from workbench.errors import InputError
+from workbench.io import read_score
+from workbench.model import RIGHT, Note, Score, group_events
+from workbench.model.keyboard import note_name
+
+from pianocg_plugins.fingering.check import violations
+from pianocg_plugins.fingering.learned import (MAX_INTERVAL, LearnedWeights, builtin_model,
+                                               table_from_toml, write_table)
+from pianocg_plugins.fingering.solver import FingeringSolver
+from pianocg_plugins.fingering.training import count_pairs, fit, train
+
+# a five-finger figure whose "edition" fingering is unusual: 1-2-4 on C-D-E (not 1-2-3)
+FIGURE = [60, 62, 64, 62, 60, 62, 64, 62]
+EDITION = [1, 2, 4, 2, 1, 2, 4, 2]
+
+
+def write_pig_file(path, pitches, fingers, hand=0, step=0.25):
+    lines = ["//Version: PianoFingering_v170101"]
+    for i, (p, f) in enumerate(zip(pitches, fingers)):
+        sf = f if hand == 0 else -f
+        lines.append(f"{i}\t{i * step:.6f}\t{(i + 1) * step:.6f}\t{note_name(p)}\t64\t80\t{hand}\t{sf}")
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return path
+
+
+def mono(pitches, step=0.5, tempo=100):
+    notes = [Note(pitch=p, hand=RIGHT, position=i * step, duration=step, id=i)
+             for i, p in enumerate(pitches)]
+    return Score(group_events(notes), tempo_bpm=tempo)
+
+
+def test_counts_and_probabilities(tmp_path):
+    """Counting sees each consecutive fingered pair once, finger 0 breaks the chain, and
+    every context's probabilities sum to one."""
+    pig = write_pig_file(tmp_path / "a.txt", [60, 62, 64, 65], [1, 2, 0, 4])
+    c = count_pairs(read_score(pig))
+    assert c.sum() == 1  # only C-D (1→2) has both fingers
+    assert c[0, 1, MAX_INTERVAL + 2, 0] == 1
+    m = fit(c, LearnedWeights(prior_strength=2.0))
+    p = np.exp(-m.cost).sum(axis=1)
+    assert np.allclose(p, 1.0, atol=1e-6)
+    # the observed finger gains probability over the prior alone
+    prior = fit(np.zeros_like(c), LearnedWeights(prior_strength=2.0))
+    assert m.cost[0, 1, MAX_INTERVAL + 2, 0] < prior.cost[0, 1, MAX_INTERVAL + 2, 0]
+
+
+def test_learned_model_follows_its_corpus_and_round_trips(tmp_path):
+    """Trained on an edition that fingers the figure 1-2-4, the model plays it 1-2-4 where
+    the ergonomic model alone does not; the table written and read back gives the same
+    costs and the same fingerings."""
+    pigs = [write_pig_file(tmp_path / f"e{k}.txt", FIGURE * 4, EDITION * 4) for k in range(3)]
+    model = train([read_score(p) for p in pigs], LearnedWeights(prior_strength=1.0, ergonomic=0.5))
+    score = mono(FIGURE * 2)
+    ours = np.abs(FingeringSolver(score, learned=model).solve().fingering.fingers())
+    erg = np.abs(FingeringSolver(score).solve().fingering.fingers())
+    want = np.array(EDITION * 2)
+    assert (ours == want).mean() > 0.85
+    assert (erg == want).mean() < (ours == want).mean()
+    write_table(tmp_path / "t.toml", model)
+    back = table_from_toml(tmp_path / "t.toml")
+    assert np.array_equal(back.cost, model.cost) and back.weights == model.weights
+    again = np.abs(FingeringSolver(score, learned=back).solve().fingering.fingers())
+    assert np.array_equal(again, ours)
+
+
+def test_builtin_model_keeps_hard_rules_and_tempo_loudness():
+    """The shipped learned model: valid outputs on scales and chords, and the same
+    repeated-note passage fingered differently slow-piano and fast-forte."""
+    model = builtin_model()
+    assert model.pairs > 1000
+    up = [60, 62, 64, 65, 67, 69, 71, 72, 74, 76, 77, 79, 81, 83, 84]
+    res = FingeringSolver(mono(up + up[::-1][1:]), learned=model).solve()
+    assert violations(res.fingering) == []
+    f = np.abs(res.fingering.fingers())
+    assert f[0] == 1 and f[len(up) - 1] == 5
+    notes = [Note(pitch=p, hand=RIGHT, position=0.0 + k, duration=1.0, id=3 * k + j)
+             for k, ch in enumerate([(60, 64, 67), (62, 65, 69), (60, 64, 67), (55, 60, 64, 67)])
+             for j, p in enumerate(ch[:3])]
+    res = FingeringSolver(Score(group_events(notes), tempo_bpm=100), learned=model).solve()
+    assert violations(res.fingering) == []
+    pitches = [67, 67, 67, 67, 69, 69, 69, 69, 71, 71, 71, 71, 72, 71, 69, 67, 65, 64, 62, 60]
+    score = mono(pitches, step=0.25, tempo=60)
+    slow = FingeringSolver(score, tempo_bpm=60, dynamic="pp", learned=model).solve().fingering
+    fast = FingeringSolver(score, tempo_bpm=176, dynamic="ff", learned=model).solve().fingering
+    assert violations(slow) == [] and violations(fast) == []
+    assert (slow.fingers() != fast.fingers()).sum() >= 2
+
+
+def test_malformed_learned_tables_are_bad_input(tmp_path):
+    model = fit(np.zeros((5, 5, 2 * MAX_INTERVAL + 1, 4)))
+    good = tmp_path / "good.toml"
+    write_table(good, model)
+    text = good.read_text(encoding="utf-8")
+    cut = tmp_path / "cut.toml"
+    cut.write_text(text[: text.rindex("[[cost]]")], encoding="utf-8")
+    with pytest.raises(InputError, match="missing"):
+        table_from_toml(cut)
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text.replace('keys = "ww"', 'keys = "xx"', 1), encoding="utf-8")
+    with pytest.raises(InputError, match="keys"):
+        table_from_toml(bad)
+    neg = tmp_path / "neg.toml"
+    neg.write_text(text.replace("ergonomic = ", "ergonomic = -", 1), encoding="utf-8")
+    with pytest.raises(InputError, match="non-negative"):
+        table_from_toml(neg)
+
+
+def test_cli_fingering_train_and_cost_table(tmp_path, capsys):
+    pig = write_pig_file(tmp_path / "e.txt", FIGURE * 4, EDITION * 4)
+    table = tmp_path / "t.toml"
+    assert cli_main(["fingering-train", str(pig), "-o", str(table)]) == 0
+    out = tmp_path / "out.txt"
+    assert cli_main(["fingering", str(pig), "-o", str(out), "--cost-table", str(table)]) == 0
+    got = [abs(int(line.split("\t")[-1])) for line in out.read_text().splitlines()[1:]]
+    assert len(got) == len(FIGURE) * 4 and all(1 <= g <= 5 for g in got)
+    capsys.readouterr()
+    # bad inputs: one line naming the file, exit 2
+    bare = write_pig_file(tmp_path / "bare.txt", FIGURE, [0] * len(FIGURE))
+    for argv, name in ((["fingering-train", str(tmp_path / "none.txt"), "-o", str(table)], "none.txt"),
+                       (["fingering-train", str(bare), "-o", str(table)], "bare.txt"),
+                       (["fingering-train", str(pig), "-o", str(tmp_path / "t.csv")], "t.csv")):
+        assert cli_main(argv) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and name in err
+    broken = tmp_path / "broken.toml"
+    broken.write_text("[learned]\nkind = 'x'\n[[cost]]\nfinger_a = 9\n", encoding="utf-8")
+    assert cli_main(["fingering", str(pig), "-o", str(out), "--cost-table", str(broken)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "broken.toml" in err
