@@ -1,19 +1,22 @@
 """Fingering against the public-domain fingered editions (`fingering_pd`): the hand-set
-ergonomic model, the learned model cross-validated by collection, and pianoplayer, in one
-run, per collection.
+ergonomic model, the learned model cross-validated, and pianoplayer, in one run, per
+collection.
 
-Honesty of the cross-validation: a *collection* is a composer's works in the set (Clementi
-Op. 42, Chopin, Hanon, …). For each collection in turn the model is trained on every
-other collection's dense excerpts and sparse whole scores (the sparse scores are the same
-sources as the dense excerpts, so they are split by the same collection); the test
-collection's files, dense or sparse, are never seen. The mixing weights (prior strength,
-ergonomic weight) are chosen *inside* the training collections by a second
-leave-one-collection-out, so nothing of the test collection picks them. The shipped
-model (trained on everything) is scored too, labelled in-sample: it is not a test figure.
+Honesty of the cross-validation. A *piece* is one Mutopia source: its dense excerpts
+(several bar ranges of one score) and its sparse whole score are the same music, so they
+always share a fold. The pieces are dealt round-robin (sorted by source) into `FOLDS`
+folds; for each fold the model is trained on the other folds' dense and sparse files and
+tested on the fold's dense excerpts. The one mixing weight searched (the ergonomic
+weight, `GRID_ERGONOMIC`) is chosen *inside* the training folds: trained on three of them,
+scored on the fourth (the next fold), so nothing of the test fold picks it. The issue also
+asks for the stricter split by collection (a composer's works, Clementi's Op. 42 being
+73% of the set): printed after, with the shipped weights. The shipped model (trained on
+everything, with the weight most folds chose) is scored too, labelled in-sample: it is not
+a test figure.
 
 Run: `.venv/bin/python benchmarks/fingering_corpus.py [--skip-pianoplayer]
-[--pp-cache DIR]` (also run at the end of `benchmarks/fingering.py`). Skips cleanly
-when the set is absent.
+[--pp-cache DIR] [--skip-round-trip] [--skip-collections]` (also run at the end of
+`benchmarks/fingering.py`). Skips cleanly when the set is absent.
 """
 
 from __future__ import annotations
@@ -40,9 +43,8 @@ from shared_data import dataset  # noqa: E402
 BIN = Path(sys.executable).parent
 Q_S = 0.5  # the set's nominal time: a quarter note = 0.5 s
 GRID = 12  # the MusicXML written for pianoplayer puts onsets on 1/12 of a quarter
-# the mixing weights the inner cross-validation chooses among
-GRID_PRIOR = (0.25, 1.0, 4.0)
-GRID_ERGONOMIC = (0.4, 0.7, 1.0)
+FOLDS = 5
+GRID_ERGONOMIC = (1.0, 2.0, 4.0)  # the inner cross-validation chooses among these
 
 
 @dataclass
@@ -54,15 +56,18 @@ class Piece:
     ref: np.ndarray             # signed PIG finger per note (0 = none written)
     counts: np.ndarray
     terms: list = field(default_factory=list)  # (hand sign, HandProblem, HandTerms)
+    source: str = ""            # the Mutopia source: the unit of the folds
+    examples: list = field(default_factory=list)  # (free, pinned) hands for the perceptron
 
 
-def _collections(root: Path) -> dict[str, str]:
+def _sources(root: Path) -> dict[str, tuple[str, str]]:
+    """File key → (collection, Mutopia source) from the set's sources files."""
     out = {}
     for name in ("sources.csv", "sources_sparse.csv"):
         with open(root / name, newline="", encoding="utf-8") as fh:
             for row in csv.DictReader(fh):
                 key = Path(row["file"]).name + ("" if name == "sources.csv" else "#sparse")
-                out[key] = row["composer"]
+                out[key] = (row["composer"], row["mutopia_path"])
     return out
 
 
@@ -71,17 +76,22 @@ def load(root: Path) -> list[Piece]:
     from pianocg_plugins.fingering.costs import CostModel
     from pianocg_plugins.fingering.dp import hand_terms
     from pianocg_plugins.fingering.problem import prepare_problem
-    from pianocg_plugins.fingering.training import count_pairs
+    from pianocg_plugins.fingering.training import (REFINE_MIN_SHARE, count_pairs, examples_of,
+                                                    fingered_share)
 
-    coll = _collections(root)
+    src = _sources(root)
     model = CostModel()
     pieces = []
     for sub, dense in (("pig", True), ("pig_sparse", False)):
         for path in sorted((root / sub).glob("*.txt")):
             key = path.name + ("" if dense else "#sparse")
+            coll, source = src.get(key, ("?", key))
             score = read_score(path)
             ref = np.array([n.finger or 0 for n in read_pig(path).notes], dtype=int)
-            p = Piece(path.stem, coll.get(key, "?"), dense, score, ref, count_pairs(score, model))
+            p = Piece(path.stem, coll, dense, score, ref, count_pairs(score, model),
+                      source=source)
+            if fingered_share(score) >= REFINE_MIN_SHARE:
+                p.examples = examples_of(score, model)
             if dense:
                 prep = prepare_problem(score, model, use_given=False)
                 for hand, hp in prep.hands.items():
@@ -110,51 +120,73 @@ def hits(est, ref) -> tuple[int, int]:
     return int((est[m] == ref[m]).sum()), int(m.sum())
 
 
-def cross_validate(pieces: list[Piece]):
-    """Per dense piece, the learned model's fingering with its collection held out."""
-    from pianocg_plugins.fingering.learned import LearnedWeights
-    from pianocg_plugins.fingering.training import fit
+def train_on(pieces: list[Piece], weights):
+    """The learned model trained on these pieces (counts of all, perceptron on the dense)."""
+    from pianocg_plugins.fingering.learned import N_BINS
+    from pianocg_plugins.fingering.training import train_from
 
-    dense = [p for p in pieces if p.dense]
-    colls = sorted({p.collection for p in dense})
-    by_coll = defaultdict(lambda: 0)
+    counts = sum((p.counts for p in pieces), np.zeros((5, 5, N_BINS, 4)))
+    return train_from(counts, [e for p in pieces for e in p.examples], weights)
+
+
+def score_on(pieces: list[Piece], model) -> float:
+    h = n = 0
     for p in pieces:
-        by_coll[p.collection] = by_coll[p.collection] + p.counts
-    total = sum(by_coll.values())
-    grid = [LearnedWeights(prior_strength=k, ergonomic=w)
-            for k in GRID_PRIOR for w in GRID_ERGONOMIC]
-    def select(train, inner):
-        """The grid's best weights by leave-one-collection-out over `inner`."""
-        best, best_rate = None, -1.0
-        for w in grid:
-            h = n = 0
-            for c in inner:
-                m = fit(train - by_coll[c], w)
-                for p in dense:
-                    if p.collection == c:
-                        a, b = hits(decode(p, m), p.ref)
-                        h, n = h + a, n + b
-            if h / max(n, 1) > best_rate:
-                best, best_rate = w, h / max(n, 1)
-        return best, best_rate
+        if p.dense:
+            a, b = hits(decode(p, model), p.ref)
+            h, n = h + a, n + b
+    return h / max(n, 1)
 
+
+def folds_of(pieces: list[Piece]) -> dict[str, int]:
+    """Source → fold, round-robin over the dense sources in sorted order; a sparse score
+    whose source has no dense excerpt is never tested (fold −1: always trained on)."""
+    srcs = sorted({p.source for p in pieces if p.dense})
+    return {s: i % FOLDS for i, s in enumerate(srcs)}
+
+
+def cross_validate(pieces: list[Piece]):
+    """Per dense piece, the learned model's fingering with its fold held out; the
+    ergonomic weight each fold chose inside its training folds."""
+    from pianocg_plugins.fingering.learned import LearnedWeights
+
+    fold = folds_of(pieces)
+    f_of = lambda p: fold.get(p.source, -1)
     est, chosen = {}, {}
-    for test in colls:
-        train = total - by_coll[test]
-        best, best_rate = select(train, [c for c in colls if c != test])
-        chosen[test] = (best, best_rate)
-        m = fit(train, best)
-        for p in dense:
-            if p.collection == test:
-                est[p.name] = decode(p, m)
-        print(f"  fold {test:14s} trained on {int(train.sum()):6d} pairs; chosen on the other "
-              f"collections: prior {best.prior_strength:g}, ergonomic {best.ergonomic:g} "
-              f"(inner {100 * best_rate:.1f}%)", flush=True)
-    best, best_rate = select(total, colls)
-    chosen["shipped"] = (best, best_rate)
-    print(f"  weights for the shipped model (leave-one-collection-out over all): prior "
-          f"{best.prior_strength:g}, ergonomic {best.ergonomic:g} ({100 * best_rate:.1f}%)")
+    for k in range(FOLDS):
+        train = [p for p in pieces if f_of(p) != k]
+        inner = (k + 1) % FOLDS
+        fit_on = [p for p in train if f_of(p) != inner]
+        check = [p for p in train if f_of(p) == inner]
+        rates = {w: score_on(check, train_on(fit_on, replace(LearnedWeights(), ergonomic=w)))
+                 for w in GRID_ERGONOMIC}
+        best = max(GRID_ERGONOMIC, key=lambda w: (rates[w], -abs(w - 2.0)))
+        chosen[k] = best
+        model = train_on(train, replace(LearnedWeights(), ergonomic=best))
+        test = [p for p in pieces if p.dense and f_of(p) == k]
+        for p in test:
+            est[p.name] = decode(p, model)
+        a = sum(hits(est[p.name], p.ref)[0] for p in test)
+        b = sum(hits(est[p.name], p.ref)[1] for p in test)
+        print(f"  fold {k}: {len(test):3d} dense excerpts, {b:5d} fingered notes; ergonomic "
+              f"weight chosen inside the training folds: {best:g} (inner: " +
+              ", ".join(f"{w:g} → {100 * r:.2f}%" for w, r in rates.items()) +
+              f"); test {100 * a / max(b, 1):.2f}%", flush=True)
     return est, chosen
+
+
+def by_collection(pieces: list[Piece]) -> dict[str, np.ndarray]:
+    """The stricter split: each collection tested with every other collection trained on
+    (the shipped weights; not chosen inside these folds)."""
+    from pianocg_plugins.fingering.learned import LearnedWeights
+
+    est = {}
+    for c in sorted({p.collection for p in pieces if p.dense}):
+        model = train_on([p for p in pieces if p.collection != c], LearnedWeights())
+        for p in pieces:
+            if p.dense and p.collection == c:
+                est[p.name] = decode(p, model)
+    return est
 
 
 def pianoplayer_fingers(p: Piece, tmp: Path, cache: Path | None) -> np.ndarray | None:
@@ -280,6 +312,8 @@ def main(argv=None) -> int:
     ap.add_argument("--skip-pianoplayer", action="store_true")
     ap.add_argument("--pp-cache", default="")
     ap.add_argument("--skip-round-trip", action="store_true")
+    ap.add_argument("--skip-collections", action="store_true",
+                    help="leave out the split by collection")
     args = ap.parse_args(argv)
     root = dataset("fingering_pd")
     if root is None:
@@ -289,8 +323,10 @@ def main(argv=None) -> int:
     dense = [p for p in pieces if p.dense]
     print(f"\nfingering_pd: {len(dense)} dense excerpts, {len(pieces) - len(dense)} sparse scores "
           f"(read and costed in {time.perf_counter() - t0:.1f} s)")
-    print("cross-validation by collection (weights chosen inside the training collections):")
+    print(f"cross-validation by piece ({FOLDS} folds; a piece's excerpts and whole score in "
+          f"one fold; weight chosen inside the training folds):")
     est, chosen = cross_validate(pieces)
+    loco = {} if args.skip_collections else by_collection(pieces)
     hand = {p.name: decode(p) for p in dense}
     pp = {}
     if not args.skip_pianoplayer:
@@ -300,31 +336,35 @@ def main(argv=None) -> int:
             f = pianoplayer_fingers(p, tmp, cache)
             if f is not None:
                 pp[p.name] = f
-    rows = defaultdict(lambda: np.zeros(6, dtype=int))  # hits/n for hand-set, learned, pp
+    progs = (hand, est, loco, pp)
+    rows = defaultdict(lambda: np.zeros(2 * len(progs), dtype=int))
     for p in dense:
         r = rows[p.collection]
-        for j, e in enumerate((hand[p.name], est[p.name], pp.get(p.name))):
-            if e is not None:
-                a, b = hits(e, p.ref)
+        for j, e in enumerate(progs):
+            if p.name in e:
+                a, b = hits(e[p.name], p.ref)
                 r[2 * j] += a
                 r[2 * j + 1] += b
-    print(f"\n  {'collection':14s} {'pieces':>6s} {'fingered':>8s} {'hand-set%':>9s} "
-          f"{'learned%':>8s} {'gain':>6s} {'pianoplayer%':>12s}")
     pct = lambda a, b: 100 * a / b if b else float("nan")
+    print(f"\n  {'collection':16s} {'pieces':>6s} {'fingered':>8s} {'hand-set%':>9s} "
+          f"{'learned%':>8s} {'gain':>6s} {'by-coll%':>8s} {'pianoplayer%':>12s}")
+    line = lambda label, k, r: (
+        f"  {label:16s} {k:>6} {r[1]:8d} {pct(r[0], r[1]):9.2f} {pct(r[2], r[3]):8.2f} "
+        f"{pct(r[2], r[3]) - pct(r[0], r[1]):+6.2f} {pct(r[4], r[5]):8.2f} {pct(r[6], r[7]):12.2f}")
     for c in sorted(rows, key=lambda c: -rows[c][1]):
-        r = rows[c]
-        k = sum(p.collection == c for p in dense)
-        print(f"  {c:14s} {k:6d} {r[1]:8d} {pct(r[0], r[1]):9.2f} {pct(r[2], r[3]):8.2f} "
-              f"{pct(r[2], r[3]) - pct(r[0], r[1]):+6.2f} {pct(r[4], r[5]):12.2f}")
+        print(line(c, sum(p.collection == c for p in dense), rows[c]))
+    total = {}
     for label, sel in (("all dense", lambda c: True),
                        ("outside Clementi", lambda c: not c.startswith("Clementi"))):
-        r = sum((rows[c] for c in rows if sel(c)), np.zeros(6, dtype=int))
-        print(f"  {label:14s} {'':6s} {r[1]:8d} {pct(r[0], r[1]):9.2f} {pct(r[2], r[3]):8.2f} "
-              f"{pct(r[2], r[3]) - pct(r[0], r[1]):+6.2f} {pct(r[4], r[5]):12.2f}")
-    per_file = [(hits(hand[p.name], p.ref), hits(est[p.name], p.ref)) for p in dense]
-    print(f"  mean per piece (M_gen, one reference each): hand-set "
-          f"{100 * np.mean([a / max(b, 1) for (a, b), _ in per_file]):.2f}%, learned "
-          f"{100 * np.mean([a / max(b, 1) for _, (a, b) in per_file]):.2f}%")
+        total[label] = r = sum((rows[c] for c in rows if sel(c)), np.zeros(2 * len(progs), int))
+        print(line(label, sum(sel(p.collection) for p in dense), r))
+    print("  (learned% = cross-validated by piece; by-coll% = trained without the whole "
+          "collection; pianoplayer on a MusicXML of the same notes)")
+    rate = lambda e, sel: [hits(e[p.name], p.ref) for p in dense if sel(p) and p.name in e]
+    mean = lambda hs: 100 * np.mean([a / max(b, 1) for a, b in hs]) if hs else float("nan")
+    print(f"  mean per excerpt (M_gen, one reference each): hand-set "
+          f"{mean(rate(hand, lambda p: True)):.2f}%, learned {mean(rate(est, lambda p: True)):.2f}%"
+          + (f", pianoplayer {mean(rate(pp, lambda p: True)):.2f}%" if pp else ""))
     disagreements(dense, est)
     from pianocg_plugins.fingering.learned import BUILTIN_PATH
 
@@ -332,6 +372,14 @@ def main(argv=None) -> int:
         hard_rules_and_shipped(dense)
     if not args.skip_round_trip and BUILTIN_PATH.exists():
         round_trip(root, dense, Path(tempfile.mkdtemp(prefix="fingering_pd_rt_")))
+    a, o = total["all dense"], total["outside Clementi"]
+    print("  done-when: cross-validated {:.2f}% (≥ 68: {}); outside Clementi {:+.2f} points over "
+          "the hand-set model (≥ 5: {}); over pianoplayer {} (≥ 10: {})".format(
+              pct(a[2], a[3]), pct(a[2], a[3]) >= 68,
+              pct(o[2], o[3]) - pct(o[0], o[1]), pct(o[2], o[3]) - pct(o[0], o[1]) >= 5,
+              f"{pct(a[2], a[3]) - pct(a[6], a[7]):+.2f} points" if pp else "not run",
+              (pct(a[2], a[3]) - pct(a[6], a[7]) >= 10) if pp else "not run"))
+    print(f"  ergonomic weight chosen per fold: {dict(chosen)}")
     print(f"  corpus benchmark: {time.perf_counter() - t0:.0f} s")
     return 0
 

@@ -13,10 +13,13 @@ from workbench.model import RIGHT, Note, Score, group_events
 from workbench.model.keyboard import note_name
 
 from pianocg_plugins.fingering.check import violations
+from pianocg_plugins.fingering.dp import path_cost
 from pianocg_plugins.fingering.learned import (MAX_INTERVAL, LearnedWeights, builtin_model,
                                                table_from_toml, write_table)
 from pianocg_plugins.fingering.solver import FingeringSolver
-from pianocg_plugins.fingering.training import count_pairs, fit, train
+from pianocg_plugins.fingering.training import (count_pairs, examples_of, fit, path_cells,
+                                                refine, train)
+from pianocg_plugins.fingering.dp import solve_terms
 
 # a five-finger figure whose "edition" fingering is unusual: 1-2-4 on C-D-E (not 1-2-3)
 FIGURE = [60, 62, 64, 62, 60, 62, 64, 62]
@@ -72,6 +75,54 @@ def test_learned_model_follows_its_corpus_and_round_trips(tmp_path):
     assert np.array_equal(again, ours)
 
 
+def test_refinement_makes_the_written_fingering_cheaper(tmp_path):
+    """The perceptron moves the written fingering's cost below the free path's on what it
+    was trained on, a table shift leaves every fingering as it was, and the learned cells
+    of a path add up to its learned cost."""
+    figure = [60, 64, 62, 65, 64, 67, 65, 69]
+    edition = [1, 3, 2, 4, 3, 5, 4, 5]  # an unusual fingering to learn
+    pig = write_pig_file(tmp_path / "e.txt", figure * 3, edition * 3)
+    score = read_score(pig)
+    w = LearnedWeights(prior_strength=1.0, ergonomic=1.0)
+    start = fit(np.zeros_like(count_pairs(score)), w)  # the prior alone: no counts
+    ex = examples_of(score)
+    assert len(ex) == 1
+    free, pinned = ex[0]
+    margin = lambda m: (path_cost(solve_terms(pinned, m), solve_terms(pinned, m).choice)
+                        - solve_terms(free, m).cost)
+    done = refine(start, ex, epochs=10, rate=0.2)
+    assert margin(start) > 1e-6        # before: the model prefers another fingering
+    assert margin(done) <= 1e-6        # after: the written one is (one of) the cheapest
+    got = solve_terms(free, done).choice
+    fingers = [int(st[c][0]) for st, c in zip(free.states, got)]
+    assert fingers == edition * 3
+    shifted = type(done)(done.cost + 3.0, done.tri + 1.0, done.weights)
+    assert np.array_equal(solve_terms(free, shifted).choice, got)
+    cells, wts = path_cells(free, got)
+    theta = np.concatenate([done.cost.ravel(), done.tri.ravel()])
+    zero = type(done)(np.zeros_like(done.cost), np.zeros_like(done.tri), done.weights)
+    learned_part = solve_terms(free, done).cost - path_cost(solve_terms(free, zero), got)
+    assert np.isclose(float(np.dot(theta[cells], wts)), learned_part)
+
+
+def test_builtin_model_fingers_textbook_scales():
+    """C major over two octaves, both hands, with the shipped model: the right hand
+    exactly as the textbook; the left from 5 to 1 with the fewest crossings (3), the
+    groups possibly placed 4321-321 (the model does not know where the tonic falls)."""
+    up = [60, 62, 64, 65, 67, 69, 71, 72, 74, 76, 77, 79, 81, 83, 84]
+    model = builtin_model()
+    right = np.abs(FingeringSolver(mono(up), learned=model).solve().fingering.fingers())
+    assert right.tolist() == [1, 2, 3, 1, 2, 3, 4, 1, 2, 3, 1, 2, 3, 4, 5]
+    notes = [Note(pitch=p - 24, hand=1, position=i * 0.5, duration=0.5, id=i)
+             for i, p in enumerate(up)]
+    left = np.abs(FingeringSolver(Score(group_events(notes), tempo_bpm=100),
+                                  learned=model).solve().fingering.fingers())
+    textbook = np.array([5, 4, 3, 2, 1, 3, 2, 1, 4, 3, 2, 1, 3, 2, 1])
+    assert left[0] == 5 and left[-1] == 1
+    assert int(np.sum((left[:-1] == 1) & (left[1:] > 1))) == 3
+    assert int(np.sum(left == textbook)) >= 11
+
+
 def test_builtin_model_keeps_hard_rules_and_tempo_loudness():
     """The shipped learned model: valid outputs on scales and chords, and the same
     repeated-note passage fingered differently slow-piano and fast-forte."""
@@ -108,6 +159,10 @@ def test_malformed_learned_tables_are_bad_input(tmp_path):
     bad.write_text(text.replace('keys = "ww"', 'keys = "xx"', 1), encoding="utf-8")
     with pytest.raises(InputError, match="keys"):
         table_from_toml(bad)
+    tri = tmp_path / "tri.toml"
+    tri.write_text(text[: text.rindex("[[triple]]")], encoding="utf-8")
+    with pytest.raises(InputError, match="three-note"):
+        table_from_toml(tri)
     neg = tmp_path / "neg.toml"
     neg.write_text(text.replace("ergonomic = ", "ergonomic = -", 1), encoding="utf-8")
     with pytest.raises(InputError, match="non-negative"):
@@ -122,6 +177,11 @@ def test_cli_fingering_train_and_cost_table(tmp_path, capsys):
     assert cli_main(["fingering", str(pig), "-o", str(out), "--cost-table", str(table)]) == 0
     got = [abs(int(line.split("\t")[-1])) for line in out.read_text().splitlines()[1:]]
     assert len(got) == len(FIGURE) * 4 and all(1 <= g <= 5 for g in got)
+    # the command trains what `train` does: the same table, bit for bit
+    direct = train([read_score(pig)], builtin_model().weights)
+    back = table_from_toml(table)
+    assert np.array_equal(back.cost, direct.cost) and np.array_equal(back.tri, direct.tri)
+    assert back.weights == direct.weights
     capsys.readouterr()
     # bad inputs: one line naming the file, exit 2
     bare = write_pig_file(tmp_path / "bare.txt", FIGURE, [0] * len(FIGURE))

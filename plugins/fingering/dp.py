@@ -22,7 +22,7 @@ import numpy as np
 
 from .costs import (BIG, RULES, TRIPLE_RULES, CostModel, chord_costs, note_costs, pair_costs,
                     triple_costs)
-from .learned import LearnedModel
+from .learned import LearnedModel, cell_index, tri_index
 from .measured import MeasuredTable
 from .problem import STATES, HandEvent, HandProblem, chord_table
 
@@ -154,6 +154,8 @@ class HandTerms:
     sizes: list[int]
     tri: list[np.ndarray | None]
     hand: int
+    cells: np.ndarray | None = None  # learned-table cell of every flat entry (`learned.cell_index`)
+    tri_cells: list[np.ndarray | None] | None = None  # per event: three-note cells (`learned.tri_index`)
 
 
 def hand_terms(hp: HandProblem, model: CostModel, table: MeasuredTable | None = None,
@@ -187,7 +189,26 @@ def hand_terms(hp: HandProblem, model: CostModel, table: MeasuredTable | None = 
         total = sum(parts.values())
         total = _measured_override(total, flat, hp.hand, table, tempo_bpm)
     tri = triple_tensors(hp, states, model)
-    return HandTerms(list(states), list(unary), flat, total, order, sizes, tri, hp.hand)
+    cells = (cell_index(flat["fa"], flat["fb"], flat["sb"] - flat["sa"], flat["ba"], flat["bb"])
+             if len(total) else np.zeros(0, int))  # semitones in the mirrored frame
+    return HandTerms(list(states), list(unary), flat, total, order, sizes, tri, hp.hand, cells,
+                     triple_cells(hp, states))
+
+
+def triple_cells(hp: HandProblem, states: list[np.ndarray]) -> list[np.ndarray | None]:
+    """Per event i with single notes at i-1, i, i+1: the learned three-note table's cell
+    of every (S_{i-1}, S_i, S_{i+1}) (`learned.tri_index`); None elsewhere."""
+    n = len(hp.events)
+    out: list[np.ndarray | None] = [None] * n
+    ev = hp.events
+    for i in range(1, n - 1):
+        sa, sb, sc = states[i - 1], states[i], states[i + 1]
+        if sa.shape[1] != 1 or sb.shape[1] != 1 or sc.shape[1] != 1:
+            continue
+        m1 = int(ev[i].semi[0] - ev[i - 1].semi[0])
+        m2 = int(ev[i + 1].semi[0] - ev[i].semi[0])
+        out[i] = tri_index(sa[:, 0, None, None], sb[None, :, 0, None], sc[None, None, :, 0], m1, m2)
+    return out
 
 
 def _scaled(c: np.ndarray, w: float) -> np.ndarray:
@@ -202,11 +223,11 @@ def solve_terms(terms: HandTerms, learned: LearnedModel | None = None) -> HandSo
     if learned is not None:
         w = learned.weights.ergonomic
         unary = [_scaled(u, w) for u in unary]
-        tri = [None if g is None else w * g for g in tri]
+        t3 = learned.tri.ravel()
+        tri = [None if c is None else (0.0 if g is None else w * g) + t3[c]
+               for g, c in zip(tri, terms.tri_cells)]
         if len(total):
-            f = terms.flat
-            interval = f["sb"] - f["sa"]  # semitones in the mirrored frame
-            lc = learned.lookup(f["fa"], f["fb"], interval, f["ba"], f["bb"])
+            lc = learned.cost.ravel()[terms.cells]
             total = np.where(total >= BIG, BIG, w * total + lc)
     n_tr = len(states) - 1
     trans: list[np.ndarray] = [None] * n_tr

@@ -17,9 +17,13 @@ what the corpus never shows is costed as the ergonomic model would. The DP adds
     cost = −log P + ergonomic · c_erg(tempo, loudness)
 
 on every transition (chord transitions: the mean over the note pairs, as the default
-model does), and `ergonomic` × the ergonomic per-note, within-chord and three-note costs.
-The ergonomic term carries the tempo and loudness dependence of the paper and every
-impossible transition stays impossible (`costs.BIG`): the hard rules are untouched.
+model does), and `ergonomic` × the ergonomic per-note, within-chord and three-note costs,
+plus a learned cost of every three single notes in a row (fingers × the two moves, each
+a leap, step or repeat, `MOVES`). The counts give the table a start; the averaged
+structured perceptron (`training.refine`) then corrects both tables where the exact
+Viterbi still disagrees with the editions. The ergonomic term carries the tempo and
+loudness dependence of the paper and every impossible transition stays impossible
+(`costs.BIG`): the hard rules are untouched.
 
 This module holds the model and its table format; `training.py` fits it.
 """
@@ -38,17 +42,25 @@ MAX_INTERVAL = 16          # semitones; wider intervals share the end bins
 N_BINS = 2 * MAX_INTERVAL + 1
 COLOURS = ("ww", "wb", "bw", "bb")  # colour of key a, then key b
 TABLE_KIND = "learned finger-pair Markov model"
+# three-note context: each of the two moves (semitones, mirrored frame) as one of
+# MOVES: a leap down (≤ −5), a step or skip down, a repeat, up, a leap up (≥ 5)
+MOVES = ("leap_down", "down", "repeat", "up", "leap_up")
+MOVE_LEAP = 5
+TRI_SHAPE = (5, 5, 5, len(MOVES), len(MOVES))
 BUILTIN_PATH = Path(__file__).resolve().parent / "learned_table.toml"
 
 
 @dataclass(frozen=True)
 class LearnedWeights:
-    """How the counts and the ergonomic model are mixed (chosen by cross-validation on
-    the training collections only, `benchmarks/fingering_pd.py`)."""
+    """How the table is trained and mixed with the ergonomic model. The shipped values
+    were chosen by cross-validation inside training folds only
+    (`benchmarks/fingering_corpus.py`)."""
 
-    prior_strength: float = 4.0      # κ: pseudo-counts of the ergonomic prior per context
+    prior_strength: float = 1.0      # κ: pseudo-counts of the ergonomic prior per context
     prior_temperature: float = 3.0   # T: points of ergonomic cost per e-fold of probability
-    ergonomic: float = 0.2           # weight of the ergonomic costs beside −log P
+    ergonomic: float = 4.0           # weight of the ergonomic costs beside the learned ones
+    refine_epochs: float = 8.0       # passes of the perceptron over the dense scores
+    refine_rate: float = 0.05        # its step, in cost points
 
 
 def interval_bin(interval) -> np.ndarray:
@@ -61,11 +73,36 @@ def colour_index(black_a, black_b) -> np.ndarray:
     return 2 * np.asarray(black_a, int) + np.asarray(black_b, int)
 
 
+def move_class(interval) -> np.ndarray:
+    """Index in `MOVES` of each move (semitones, mirrored frame)."""
+    iv = np.asarray(interval, int)
+    return np.select([iv <= -MOVE_LEAP, iv < 0, iv == 0, iv < MOVE_LEAP], [0, 1, 2, 3], 4)
+
+
+def tri_index(f1, f2, f3, move_12, move_23) -> np.ndarray:
+    """Flat index into the three-note table (`TRI_SHAPE`) of fingers f1 f2 f3 (1..5)
+    playing two moves (semitones, mirrored frame)."""
+    return np.ravel_multi_index((np.asarray(f1, int) - 1, np.asarray(f2, int) - 1,
+                                 np.asarray(f3, int) - 1, move_class(move_12),
+                                 move_class(move_23)), TRI_SHAPE)
+
+
+def cell_index(fa, fb, interval, black_a, black_b) -> np.ndarray:
+    """Flat index into a (5, 5, N_BINS, 4) table of each transition (fingers 1..5,
+    semitones in the mirrored frame, key colours): what the DP and the training share."""
+    return np.ravel_multi_index((np.asarray(fa, int) - 1, np.asarray(fb, int) - 1,
+                                 interval_bin(interval), colour_index(black_a, black_b)),
+                                (5, 5, N_BINS, 4))
+
+
 @dataclass
 class LearnedModel:
-    """`cost[fa-1, fb-1, interval_bin, colour]` = −log P(fb | fa, interval, colours)."""
+    """`cost[fa-1, fb-1, interval_bin, colour]`: the cost of a transition (−log P(fb | fa,
+    interval, colours), refined); `tri[f1-1, f2-1, f3-1, move, move]`: the cost of three
+    single notes in a row (zero unless refined, `training.refine`)."""
 
     cost: np.ndarray
+    tri: np.ndarray = field(default_factory=lambda: np.zeros(TRI_SHAPE))
     weights: LearnedWeights = field(default_factory=LearnedWeights)
     pairs: int = 0            # finger pairs counted in training
     source: str = ""
@@ -99,6 +136,11 @@ def write_table(path: str | Path, model: LearnedModel, credits: list[str] | None
                               f"finger_a = {fa + 1}", f"finger_b = {fb + 1}",
                               f"interval = {ib - MAX_INTERVAL}", f'keys = "{col}"',
                               f"cost = {float(model.cost[fa, fb, ib, ci])!r}"]
+    for idx in np.ndindex(*TRI_SHAPE):
+        f1, f2, f3, m1, m2 = idx
+        lines += ["", "[[triple]]", f"fingers = [{f1 + 1}, {f2 + 1}, {f3 + 1}]",
+                  f'moves = ["{MOVES[m1]}", "{MOVES[m2]}"]',
+                  f"cost = {float(model.tri[idx])!r}"]
     Path(path).write_text("\n".join(lines) + "\n", encoding="utf-8")
 
 
@@ -149,7 +191,35 @@ def table_from_toml(path: str | Path, data: dict | None = None) -> LearnedModel:
     if missing:
         raise InputError(path, f"{missing} of {cost.size} finger pair × interval × keys "
                                f"rows are missing")
-    return LearnedModel(cost, weights, int(head.get("pairs", 0)), str(path))
+    return LearnedModel(cost, _triples(path, data.get("triple")), weights,
+                        int(head.get("pairs", 0)), str(path))
+
+
+def _triples(path: Path, rows) -> np.ndarray:
+    """The three-note table of a learned table file: absent = zeros (a table of finger
+    pairs only), otherwise complete."""
+    tri = np.full(TRI_SHAPE, np.nan)
+    if rows is None:
+        return np.zeros(TRI_SHAPE)
+    if not isinstance(rows, list):
+        raise InputError(path, "[[triple]] must be a list of rows")
+    for i, r in enumerate(rows, start=1):
+        try:
+            f = [int(v) for v in r["fingers"]]
+            m = [MOVES.index(str(v)) for v in r["moves"]]
+            c = float(r["cost"])
+        except (KeyError, ValueError, TypeError):
+            raise InputError(path, f"triple row {i}: needs fingers [f1, f2, f3], moves "
+                                   f"[two of {', '.join(MOVES)}] and cost") from None
+        if len(f) != 3 or len(m) != 2 or not all(1 <= v <= 5 for v in f):
+            raise InputError(path, f"triple row {i}: three fingers 1..5 and two moves")
+        if not np.isfinite(c) or c < 0:
+            raise InputError(path, f"triple row {i}: cost must be a non-negative number")
+        tri[f[0] - 1, f[1] - 1, f[2] - 1, m[0], m[1]] = c
+    missing = int(np.isnan(tri).sum())
+    if missing:
+        raise InputError(path, f"{missing} of {tri.size} three-note rows are missing")
+    return tri
 
 
 _BUILTIN: LearnedModel | None = None

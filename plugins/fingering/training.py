@@ -10,18 +10,25 @@ counted (their transitions use the same table, averaged over note pairs).
 from __future__ import annotations
 
 from functools import lru_cache
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from workbench.model import Score
 
 from .costs import BIG, CostModel, key_black, key_x_mm, note_costs, pair_costs
-from .learned import MAX_INTERVAL, N_BINS, LearnedModel, LearnedWeights, colour_index, interval_bin
+from .learned import (MAX_INTERVAL, N_BINS, TRI_SHAPE, LearnedModel, LearnedWeights, colour_index,
+                      interval_bin)
 from .problem import prepare_problem
+
+if TYPE_CHECKING:
+    from .dp import HandTerms
 
 PRIOR_DT_S = 0.25      # the prior's condition: eighths at 120 bpm, mezzo-forte
 PRIOR_LOUD = 0.5
 PRIOR_OCTAVE = range(60, 72)  # key a of the representative pairs: C4..B4
+N_PAIR = 5 * 5 * N_BINS * 4  # cells of the pair table
+REFINE_MIN_SHARE = 0.8  # scores at least this fingered refine the table
 MIN_P = 1e-9           # floor of a probability (a cost of at most ~20.7)
 
 
@@ -92,10 +99,103 @@ def fit(counts: np.ndarray, weights: LearnedWeights | None = None,
     den = counts.sum(axis=1, keepdims=True) + k
     p = np.where(den > 0, (counts + k * q) / np.maximum(den, 1e-12), q)
     cost = -np.log(np.maximum(p, MIN_P))
-    return LearnedModel(cost, weights, int(counts.sum()), source)
+    return LearnedModel(cost, weights=weights, pairs=int(counts.sum()), source=source)
+
+
+def fingered_share(score: Score) -> float:
+    """Share of a score's notes that carry a written finger."""
+    notes = score.notes
+    return sum(1 for n in notes if n.finger) / max(len(notes), 1)
 
 
 def train(scores: list[Score], weights: LearnedWeights | None = None) -> LearnedModel:
-    """Count every score's finger pairs and fit."""
+    """Count every score's finger pairs, fit, and refine on the densely fingered ones
+    (≥ `REFINE_MIN_SHARE` of their notes fingered: a sparse score's free path is mostly
+    the model's own guess, so it teaches the perceptron little and costs much)."""
+    weights = weights or LearnedWeights()
     counts = sum((count_pairs(s) for s in scores), np.zeros((5, 5, N_BINS, 4)))
-    return fit(counts, weights)
+    examples = [e for s in scores if fingered_share(s) >= REFINE_MIN_SHARE
+                for e in examples_of(s)]
+    return train_from(counts, examples, weights)
+
+
+def train_from(counts: np.ndarray, examples: list, weights: LearnedWeights,
+               source: str = "") -> LearnedModel:
+    """`fit` then `refine`: what `train` does, from counts and examples made beforehand
+    (cross-validation makes them once per score)."""
+    start = fit(counts, weights, source=source)
+    return refine(start, examples, int(weights.refine_epochs), weights.refine_rate)
+
+
+def path_cells(terms: HandTerms, choice: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The learned cells a path of states uses and their weights, as indices into the
+    pair table followed by the three-note table (`N_PAIR` + `tri_index`). A chord
+    transition costs the mean over its note pairs, so each pair weighs 1/pairs; the
+    learned part of the path's cost is Σ weight × table[cell]."""
+    cells, wts = [], []
+    start = 0
+    for i, n in zip(terms.order, terms.sizes):
+        na, nb = len(terms.states[i]), len(terms.states[i + 1])
+        seg = terms.cells[start:start + n].reshape(na, nb, -1)[choice[i], choice[i + 1]]
+        cells.append(seg)
+        wts.append(np.full(len(seg), 1.0 / len(seg)))
+        start += n
+    t3 = [N_PAIR + int(c[choice[i - 1], choice[i], choice[i + 1]])
+          for i, c in enumerate(terms.tri_cells or []) if c is not None]
+    cells.append(np.array(t3, dtype=int))
+    wts.append(np.ones(len(t3)))
+    return np.concatenate(cells).astype(int), np.concatenate(wts)
+
+
+def refine(start: LearnedModel, examples: list[tuple[HandTerms, HandTerms]],
+           epochs: int, rate: float) -> LearnedModel:
+    """Discriminative refinement of a table by the averaged structured perceptron.
+
+    Each example is one hand of a fingered score twice: its free problem and the same
+    problem with the written fingers as pins. Per example the exact Viterbi is run on
+    both under the current tables; where the free path differs from the pinned one, the
+    cells the pinned path uses (finger pairs and three-note figures) get cheaper and
+    those the free path uses dearer, by `rate`. Unfingered notes are left to the model
+    in both (they cancel where the paths agree). Each pass takes the examples in a fixed
+    shuffled order. The result is the average of the tables
+    over every step (the usual remedy for the perceptron's noise), each shifted so its
+    least cost is 0: every path of a hand has the same number of transitions and of
+    three-note figures, and each transition's learned part is a mean, so the shift
+    changes no fingering."""
+    from .dp import solve_terms  # dp imports learned; training is imported on demand
+
+    theta = np.concatenate([start.cost.ravel(), start.tri.ravel()])
+    size = theta.size
+    acc = np.zeros(size)
+    steps = 0
+    split = lambda v: (v[:N_PAIR].reshape(start.cost.shape), v[N_PAIR:].reshape(TRI_SHAPE))
+    for epoch in range(int(epochs)):
+        # a fixed shuffle per pass: no collection comes all at once, and a given list of
+        # examples always trains the same table
+        for j in np.random.default_rng(epoch).permutation(len(examples)):
+            free, pinned = examples[j]
+            m = LearnedModel(*split(theta), start.weights)
+            got = solve_terms(free, m).choice
+            want = solve_terms(pinned, m).choice
+            g = (np.bincount(*path_cells(pinned, want), minlength=size)
+                 - np.bincount(*path_cells(free, got), minlength=size))
+            if np.any(g):
+                theta = theta - rate * g
+            acc += theta
+            steps += 1
+    pair, tri = split(acc / steps if steps else theta)
+    return LearnedModel(pair - pair.min(), tri - tri.min(), start.weights, start.pairs,
+                        start.source)
+def examples_of(score: Score, model: CostModel | None = None) -> list[tuple[HandTerms, HandTerms]]:
+    """(free, pinned) hand problems of one fingered score, for `refine`."""
+    from .dp import hand_terms
+
+    model = model or CostModel()
+    free = prepare_problem(score, model, use_given=False)
+    pinned = prepare_problem(score, model, use_given=True)
+    out = []
+    for hand in free.hands:
+        a, b = hand_terms(free.hands[hand], model), hand_terms(pinned.hands[hand], model)
+        if a is not None and b is not None and any(np.any(e.pins) for e in pinned.hands[hand].events):
+            out.append((a, b))
+    return out

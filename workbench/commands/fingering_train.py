@@ -1,4 +1,4 @@
-"""`pianocg fingering-train PIG... -o TABLE.toml [--prior-strength K] [--ergonomic W]`"""
+"""`pianocg fingering-train PIG... -o TABLE.toml [--prior-strength K] [--ergonomic W] [--epochs N]`"""
 
 from __future__ import annotations
 
@@ -16,6 +16,11 @@ def add_parser(sub):
     p.add_argument("--ergonomic", type=float, default=None, metavar="W",
                    help="weight of the ergonomic costs beside the learned ones (default: "
                         "the built-in model's)")
+    p.add_argument("--epochs", type=int, default=None, metavar="N",
+                   help="perceptron passes over the densely fingered files (0 = counts "
+                        "only; default: the built-in model's)")
+    p.add_argument("--credit", action="append", metavar="TEXT",
+                   help="a line of credits/licence written at the top of the table (repeatable)")
     p.add_argument("--report", metavar="R.json")
     return p
 
