@@ -8,12 +8,16 @@ and which are held-out *test*. pianoplayer (PyPI, the `bench` extra) is run on t
 MusicXML files, so it sees correct key positions. Notes are matched by (hand, score
 position, pitch), so a score's tempo does not matter.
 
+"ours" is the built-in learned model (the default of `pianocg fingering`); "hand%" the
+hand-set ergonomic model it replaced. At the end, `fingering_corpus.py` measures both on
+the public-domain fingered editions, cross-validated.
+
 Figures: per piece the match rate against the first reference (ours, pianoplayer), and
 where a piece has several references the four measures of Nakamura et al. (2020); per set
 the pooled match rate over all reference notes and the mean of per-piece M_gen.
 
 Run: `.venv/bin/python benchmarks/fingering.py [--skip-pianoplayer] [--only NAME]
-[--set tuning|test] [--pp-cache DIR]` (`--pp-cache` reuses pianoplayer outputs of an
+[--set tuning|test] [--pp-cache DIR] [--pp-cached-only]` (`--pp-cache` reuses pianoplayer outputs of an
 earlier run for the accuracy table; the speed comparison always runs it afresh).
 """
 
@@ -90,12 +94,15 @@ def run_pianoplayer(src: Path, out: Path) -> tuple[float, bool]:
     return time.perf_counter() - t0, r.returncode == 0 and out.exists()
 
 
-def pianoplayer_output(src: Path, tmp: Path, cache: Path | None) -> tuple[Path | None, float]:
+def pianoplayer_output(src: Path, tmp: Path, cache: Path | None,
+                       cached_only: bool = False) -> tuple[Path | None, float]:
     digest = hashlib.sha1(src.read_bytes()).hexdigest()[:12]
     if cache is not None:
         hit = cache / f"{src.stem}.{digest}.pp.xml"
         if hit.exists():
             return hit, float("nan")
+    if cached_only:
+        return None, float("nan")
     out = tmp / f"{src.stem}.pp.xml"
     pp_s, ok = run_pianoplayer(src, out)
     if not ok:
@@ -134,18 +141,23 @@ def main() -> int:
     ap.add_argument("--only", default="")
     ap.add_argument("--set", choices=("tuning", "test", "all"), default="all")
     ap.add_argument("--pp-cache", default="")
+    ap.add_argument("--pp-cached-only", action="store_true",
+                    help="score pianoplayer only where --pp-cache holds its output (it takes "
+                         "~10 s of CPU per piece), and leave out the speed comparison's run")
     args = ap.parse_args()
     from workbench.io import read_score
     from pianocg_plugins.fingering.check import violations
     from pianocg_plugins.fingering.metrics import match_rate, nakamura_measures
+    from pianocg_plugins.fingering.learned import builtin_model
     from pianocg_plugins.fingering.solver import FingeringSolver
 
+    learned = builtin_model()
     man = manifest()
     cache = Path(args.pp_cache) if args.pp_cache else None
     tmp = Path(tempfile.mkdtemp(prefix="fingering_bench_"))
     tallies = {(s, p): Tally() for s in ("tuning", "test") for p in ("ours", "pp")}
     print(f"{'piece':28s} {'set':6s} {'notes':>5s} {'refd':>5s} {'refs':>4s} {'ours%':>6s} "
-          f"{'pp%':>6s} {'solve_ms':>8s} {'pp_s':>7s} {'viol':>4s}")
+          f"{'hand%':>6s} {'pp%':>6s} {'solve_ms':>8s} {'pp_s':>7s} {'viol':>4s}")
     for name in sorted(man):
         info = man[name]
         if args.only not in name or args.set not in ("all", info["set"]):
@@ -155,7 +167,7 @@ def main() -> int:
         ref = refs_notes[0]
         refs = np.array([[f for *_, f in r] for r in refs_notes])
         score = read_score(src)
-        solver = FingeringSolver(score)
+        solver = FingeringSolver(score, learned=learned)
         times = []
         for _ in range(3):
             res = solver.solve()
@@ -163,17 +175,19 @@ def main() -> int:
         est, hands = align(score_notes(score, res.fingering.fingers()), ref)
         viol = len(violations(res.fingering, solver.model))
         meas = nakamura_measures(est, refs, hands)
+        hest, _ = align(score_notes(score, FingeringSolver(score).solve().fingering.fingers()), ref)
         tallies[(info["set"], "ours")].add(est, refs, hands, meas)
         pp, pp_s = float("nan"), float("nan")
         if not args.skip_pianoplayer:
-            out, pp_s = pianoplayer_output(src, tmp, cache)
+            out, pp_s = pianoplayer_output(src, tmp, cache, args.pp_cached_only)
             if out is not None:
                 pest, _ = align(score_notes(read_score(out)), ref)
                 pp = match_rate(pest, refs[0])
                 tallies[(info["set"], "pp")].add(pest, refs, hands,
                                                  nakamura_measures(pest, refs, hands))
         print(f"{name:28s} {info['set']:6s} {len(res.fingering):5d} {int((refs[0] != 0).sum()):5d} "
-              f"{len(refs):4d} {100 * match_rate(est, refs[0]):6.1f} {100 * pp:6.1f} "
+              f"{len(refs):4d} {100 * match_rate(est, refs[0]):6.1f} "
+              f"{100 * match_rate(hest, refs[0]):6.1f} {100 * pp:6.1f} "
               f"{1000 * statistics.median(times):8.2f} {pp_s:7.2f} {viol:4d}", flush=True)
 
     for s in ("tuning", "test"):
@@ -202,17 +216,27 @@ def main() -> int:
                       ", ".join(f"{k} {v:.1f}%" for k, v in ms.items()))
 
     if not args.only and args.set == "all":
-        speed(tmp, read_score, FingeringSolver, args.skip_pianoplayer)
+        speed(tmp, read_score, FingeringSolver, args.skip_pianoplayer or args.pp_cached_only)
         tempo_claim()
+        import fingering_corpus
+
+        corpus_args = ["--skip-pianoplayer"] if args.skip_pianoplayer else []
+        if args.pp_cache:
+            corpus_args += ["--pp-cache", args.pp_cache]
+        if args.pp_cached_only:
+            corpus_args += ["--pp-cached-only"]
+        fingering_corpus.main(corpus_args)
     return 0
 
 
 def speed(tmp: Path, read_score, FingeringSolver, skip_pp: bool) -> None:
+    from pianocg_plugins.fingering.learned import builtin_model
+
     rows = []
     for name in ("hanon_01", "schumann_polonaise_op1n2", "schumann_polonaise_op1n3"):
         src = DATA / f"{name}.musicxml"
         score = read_score(src)
-        solver = FingeringSolver(score)
+        solver = FingeringSolver(score, learned=builtin_model())
         ts = [solver.solve().solve_s for _ in range(9)]
         rows.append((src, len(score.notes), ts))
         print(f"\nspeed: {src.name}, {len(score.notes)} notes: median solve "
@@ -242,17 +266,18 @@ def tempo_claim() -> None:
     than slow-piano."""
     from workbench.model import Note, Score, group_events
     from pianocg_plugins.fingering.check import violations
+    from pianocg_plugins.fingering.learned import builtin_model
     from pianocg_plugins.fingering.solver import FingeringSolver
 
     # a repeated-note figure (Czerny-style), then a five-note run
     pitches = [67, 67, 67, 67, 69, 69, 69, 69, 71, 71, 71, 71, 72, 71, 69, 67, 65, 64, 62, 60]
     notes = [Note(pitch=p, position=0.25 * i, duration=0.25, id=i) for i, p in enumerate(pitches)]
     score = Score(group_events(notes), tempo_bpm=60)
-    print("\npaper's claim (same passage, tempo and loudness change the fingering):")
+    print("\npaper's claim (same passage, tempo and loudness change the fingering; learned model):")
     print("  pitches      ", " ".join(f"{p:3d}" for p in pitches))
     out = {}
     for label, tempo, dyn in (("slow pp (60)", 60, "pp"), ("fast ff (176)", 176, "ff")):
-        res = FingeringSolver(score, tempo_bpm=tempo, dynamic=dyn).solve()
+        res = FingeringSolver(score, tempo_bpm=tempo, dynamic=dyn, learned=builtin_model()).solve()
         out[label] = res.fingering.fingers()
         print(f"  {label:13s}", " ".join(f"{f:3d}" for f in out[label]),
               f"  hard-rule violations {len(violations(res.fingering))}")

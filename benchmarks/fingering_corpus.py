@@ -189,7 +189,8 @@ def by_collection(pieces: list[Piece]) -> dict[str, np.ndarray]:
     return est
 
 
-def pianoplayer_fingers(p: Piece, tmp: Path, cache: Path | None) -> np.ndarray | None:
+def pianoplayer_fingers(p: Piece, tmp: Path, cache: Path | None,
+                        cached_only: bool = False) -> np.ndarray | None:
     """pianoplayer's finger per note, run on a MusicXML written from the piece's notes
     (fingers removed); notes matched by (hand, onset on the grid, pitch)."""
     from workbench.io import read_pig, read_score
@@ -203,6 +204,8 @@ def pianoplayer_fingers(p: Piece, tmp: Path, cache: Path | None) -> np.ndarray |
     digest = hashlib.sha1(src.read_bytes()).hexdigest()[:12]
     hit = cache / f"{p.name}.{digest}.pp.xml" if cache else None
     out = hit if hit is not None and hit.exists() else tmp / f"{p.name}.pp.xml"
+    if not out.exists() and cached_only:
+        return None
     if not out.exists():
         r = subprocess.run([str(BIN / "pianoplayer"), str(src), "-o", str(out), "--quiet"],
                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -311,6 +314,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--skip-pianoplayer", action="store_true")
     ap.add_argument("--pp-cache", default="")
+    ap.add_argument("--pp-cached-only", action="store_true",
+                    help="score pianoplayer only where --pp-cache holds its output")
     ap.add_argument("--skip-round-trip", action="store_true")
     ap.add_argument("--skip-collections", action="store_true",
                     help="leave out the split by collection")
@@ -333,7 +338,7 @@ def main(argv=None) -> int:
         tmp = Path(tempfile.mkdtemp(prefix="fingering_pd_pp_"))
         cache = Path(args.pp_cache) if args.pp_cache else None
         for p in dense:
-            f = pianoplayer_fingers(p, tmp, cache)
+            f = pianoplayer_fingers(p, tmp, cache, args.pp_cached_only)
             if f is not None:
                 pp[p.name] = f
     progs = (hand, est, loco, pp)
@@ -365,6 +370,15 @@ def main(argv=None) -> int:
     print(f"  mean per excerpt (M_gen, one reference each): hand-set "
           f"{mean(rate(hand, lambda p: True)):.2f}%, learned {mean(rate(est, lambda p: True)):.2f}%"
           + (f", pianoplayer {mean(rate(pp, lambda p: True)):.2f}%" if pp else ""))
+    pp_gain = None
+    if pp:
+        on = [p for p in dense if p.name in pp]
+        sums = [np.sum([hits(e[p.name], p.ref) for p in on], axis=0) for e in (hand, est, pp)]
+        (h0, n0), (h1, n1), (h2, n2) = sums
+        pp_gain = pct(h1, n1) - pct(h2, n2)
+        print(f"  on the {len(on)} excerpts pianoplayer was scored on ({n0} fingered notes): "
+              f"hand-set {pct(h0, n0):.2f}%, learned {pct(h1, n1):.2f}%, pianoplayer "
+              f"{pct(h2, n2):.2f}% (learned {pp_gain:+.2f} points)")
     disagreements(dense, est)
     from pianocg_plugins.fingering.learned import BUILTIN_PATH
 
@@ -377,8 +391,8 @@ def main(argv=None) -> int:
           "the hand-set model (≥ 5: {}); over pianoplayer {} (≥ 10: {})".format(
               pct(a[2], a[3]), pct(a[2], a[3]) >= 68,
               pct(o[2], o[3]) - pct(o[0], o[1]), pct(o[2], o[3]) - pct(o[0], o[1]) >= 5,
-              f"{pct(a[2], a[3]) - pct(a[6], a[7]):+.2f} points" if pp else "not run",
-              (pct(a[2], a[3]) - pct(a[6], a[7]) >= 10) if pp else "not run"))
+              f"{pp_gain:+.2f} points on its excerpts" if pp else "not run",
+              (pp_gain >= 10) if pp else "not run"))
     print(f"  ergonomic weight chosen per fold: {dict(chosen)}")
     print(f"  corpus benchmark: {time.perf_counter() - t0:.0f} s")
     return 0

@@ -111,7 +111,10 @@ def test_builtin_model_fingers_textbook_scales():
     groups possibly placed 4321-321 (the model does not know where the tonic falls)."""
     up = [60, 62, 64, 65, 67, 69, 71, 72, 74, 76, 77, 79, 81, 83, 84]
     model = builtin_model()
-    right = np.abs(FingeringSolver(mono(up), learned=model).solve().fingering.fingers())
+    res = FingeringSolver(mono(up), learned=model).solve()
+    right = np.abs(res.fingering.fingers())
+    # "costly" is judged on the ergonomic strain, not on the learned log-probabilities
+    assert not [p for p in res.problems if p.kind in ("costly_transition", "impossible")]
     assert right.tolist() == [1, 2, 3, 1, 2, 3, 4, 1, 2, 3, 1, 2, 3, 4, 5]
     notes = [Note(pitch=p - 24, hand=1, position=i * 0.5, duration=0.5, id=i)
              for i, p in enumerate(up)]

@@ -22,7 +22,7 @@ import numpy as np
 
 from .costs import (BIG, RULES, TRIPLE_RULES, CostModel, chord_costs, note_costs, pair_costs,
                     triple_costs)
-from .learned import LearnedModel, cell_index, tri_index
+from .learned import MOVE_LEAP, TRI_SHAPE, LearnedModel, cell_index, move_class, tri_index
 from .measured import MeasuredTable
 from .problem import STATES, HandEvent, HandProblem, chord_table
 
@@ -37,6 +37,8 @@ class HandSolution:
     choice: np.ndarray            # chosen state per event
     cost: float
     tri: list[np.ndarray | None] | None = None  # per event i: (S_{i-1}, S_i, S_{i+1}) or None
+    ergonomic: np.ndarray | None = None  # with a learned model: the chosen path's ergonomic
+    # cost per transition (pair + three-note, unweighted), what "costly" is judged on
 
 
 def path_cost(sol: HandSolution, path) -> float:
@@ -195,6 +197,10 @@ def hand_terms(hp: HandProblem, model: CostModel, table: MeasuredTable | None = 
                      triple_cells(hp, states))
 
 
+_TRI_FULL = tri_index(*(np.indices((5, 5, 5)) + 1), -MOVE_LEAP, -MOVE_LEAP)  # both moves class 0
+_N_MOVES = TRI_SHAPE[-1]
+
+
 def triple_cells(hp: HandProblem, states: list[np.ndarray]) -> list[np.ndarray | None]:
     """Per event i with single notes at i-1, i, i+1: the learned three-note table's cell
     of every (S_{i-1}, S_i, S_{i+1}) (`learned.tri_index`); None elsewhere."""
@@ -205,9 +211,12 @@ def triple_cells(hp: HandProblem, states: list[np.ndarray]) -> list[np.ndarray |
         sa, sb, sc = states[i - 1], states[i], states[i + 1]
         if sa.shape[1] != 1 or sb.shape[1] != 1 or sc.shape[1] != 1:
             continue
-        m1 = int(ev[i].semi[0] - ev[i - 1].semi[0])
-        m2 = int(ev[i + 1].semi[0] - ev[i].semi[0])
-        out[i] = tri_index(sa[:, 0, None, None], sb[None, :, 0, None], sc[None, None, :, 0], m1, m2)
+        m1, m2 = move_class([ev[i].semi[0] - ev[i - 1].semi[0], ev[i + 1].semi[0] - ev[i].semi[0]])
+        full = _TRI_FULL + (int(m1) * _N_MOVES + int(m2))  # the moves are the last two axes
+        if len(sa) == 5 and len(sb) == 5 and len(sc) == 5:
+            out[i] = full
+        else:
+            out[i] = full[np.ix_(sa[:, 0] - 1, sb[:, 0] - 1, sc[:, 0] - 1)]
     return out
 
 
@@ -238,7 +247,24 @@ def solve_terms(terms: HandTerms, learned: LearnedModel | None = None) -> HandSo
         trans[i] = m[..., 0] if m.shape[-1] == 1 else np.where(m.max(-1) >= BIG, BIG, m.mean(-1))
         start += n
     choice, cost = viterbi2(list(unary), trans, tri)
-    return HandSolution(list(states), list(unary), trans, choice, cost, tri)
+    erg = None if learned is None else chosen_ergonomic(terms, choice)
+    return HandSolution(list(states), list(unary), trans, choice, cost, tri, erg)
+
+
+def chosen_ergonomic(terms: HandTerms, choice: np.ndarray) -> np.ndarray:
+    """The ergonomic cost (unweighted) of each transition of a path: the learned costs
+    are log-probabilities, not strain, so a transition is reported as costly on this."""
+    out = np.zeros(max(len(terms.states) - 1, 0))
+    start = 0
+    for i, n in zip(terms.order, terms.sizes):
+        na, nb = len(terms.states[i]), len(terms.states[i + 1])
+        m = terms.total[start:start + n].reshape(na, nb, -1)[choice[i], choice[i + 1]]
+        out[i] = BIG if m.max() >= BIG else m.mean()
+        start += n
+    for i, g in enumerate(terms.tri):  # three-note rules count with transition i, as the
+        if g is not None and i < len(out):  # solver's report does
+            out[i] += float(g[choice[i - 1], choice[i], choice[i + 1]])
+    return out
 
 
 def solve_hand(hp: HandProblem, model: CostModel, table: MeasuredTable | None = None,

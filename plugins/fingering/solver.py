@@ -91,6 +91,8 @@ class FingeringSolver:
                 g = sol.tri[i] if sol.tri else None  # three-note rules into event i+1
                 if g is not None:
                     c += float(g[sol.choice[i - 1], sol.choice[i], sol.choice[i + 1]])
+                if sol.ergonomic is not None and c < BIG:  # learned: judged on the strain
+                    c = float(sol.ergonomic[i])
                 b = hp.events[i + 1]
                 side = "left" if hand == LEFT else "right"
                 if c >= BIG:
