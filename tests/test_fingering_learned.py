@@ -199,3 +199,20 @@ def test_cli_fingering_train_and_cost_table(tmp_path, capsys):
     assert cli_main(["fingering", str(pig), "-o", str(out), "--cost-table", str(broken)]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "broken.toml" in err
+
+
+def test_cli_default_is_the_learned_model_and_ergonomic_on_request(tmp_path):
+    """`pianocg fingering` uses the shipped learned model unless `--model ergonomic`."""
+    pitches = [60, 62, 64, 65, 67, 65, 64, 62, 60, 64, 67, 72, 67, 64, 60, 59, 60]
+    pig = write_pig_file(tmp_path / "in.txt", pitches, [0] * len(pitches))
+    score = read_score(pig)
+    want = {"learned": FingeringSolver(score, use_given=False, learned=builtin_model()),
+            "ergonomic": FingeringSolver(score, use_given=False)}
+    a, b = (want[k].solve().fingering.fingers() for k in ("learned", "ergonomic"))
+    assert (a != b).any()  # the passage tells the two models apart
+    for name, extra in (("learned", []), ("ergonomic", ["--model", "ergonomic"])):
+        out = tmp_path / f"{name}.txt"
+        assert cli_main(["fingering", str(pig), "-o", str(out), *extra]) == 0
+        got = [int(line.split("\t")[-1]) for line in out.read_text().splitlines()[1:]]
+        assert got == want[name].solve().fingering.fingers().tolist()
+        assert violations(want[name].last.fingering) == []
