@@ -201,7 +201,8 @@ def pianoplayer_fingers(p: Piece, tmp: Path, cache: Path | None,
     bare = Fingering([replace(n, finger=None, finger_text="") for n in fing.notes], source=p.score.source)
     src = tmp / f"{p.name}.musicxml"
     write_musicxml(src, bare, None, 60.0 / Q_S)
-    digest = hashlib.sha1(src.read_bytes()).hexdigest()[:12]
+    # keyed by the excerpt's own bytes: the MusicXML written carries music21's random ids
+    digest = hashlib.sha1(Path(p.score.source).read_bytes()).hexdigest()[:12]
     hit = cache / f"{p.name}.{digest}.pp.xml" if cache else None
     out = hit if hit is not None and hit.exists() else tmp / f"{p.name}.pp.xml"
     if not out.exists() and cached_only:
