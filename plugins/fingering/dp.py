@@ -22,6 +22,7 @@ import numpy as np
 
 from .costs import (BIG, RULES, TRIPLE_RULES, CostModel, chord_costs, note_costs, pair_costs,
                     triple_costs)
+from .learned import MOVE_LEAP, TRI_SHAPE, LearnedModel, cell_index, move_class, tri_index
 from .measured import MeasuredTable
 from .problem import STATES, HandEvent, HandProblem, chord_table
 
@@ -36,6 +37,8 @@ class HandSolution:
     choice: np.ndarray            # chosen state per event
     cost: float
     tri: list[np.ndarray | None] | None = None  # per event i: (S_{i-1}, S_i, S_{i+1}) or None
+    ergonomic: np.ndarray | None = None  # with a learned model: the chosen path's ergonomic
+    # cost per transition (pair + three-note, unweighted), what "costly" is judged on
 
 
 def path_cost(sol: HandSolution, path) -> float:
@@ -138,8 +141,28 @@ def _mono_inputs(hp: HandProblem, idx: np.ndarray) -> dict:
                 chord=np.zeros(25 * n, bool), leap=r(np.abs(xb - xa)))
 
 
-def solve_hand(hp: HandProblem, model: CostModel, table: MeasuredTable | None = None,
-               tempo_bpm: float = 100.0) -> HandSolution | None:
+@dataclass
+class HandTerms:
+    """The ergonomic costs of one hand's problem, before any learned table is mixed in:
+    per-event states and costs, every transition's flat (state_a, state_b, note_a,
+    note_b) inputs and costs, and the three-note tensors. Solving with several learned
+    tables (cross-validation) reuses them."""
+
+    states: list[np.ndarray]
+    unary: list[np.ndarray]
+    flat: dict
+    total: np.ndarray             # ergonomic cost per flat entry (measured table applied)
+    order: list[int]              # transition index of each flat segment
+    sizes: list[int]
+    tri: list[np.ndarray | None]
+    hand: int
+    cells: np.ndarray | None = None  # learned-table cell of every flat entry (`learned.cell_index`)
+    tri_cells: list[np.ndarray | None] | None = None  # per event: three-note cells (`learned.tri_index`)
+
+
+def hand_terms(hp: HandProblem, model: CostModel, table: MeasuredTable | None = None,
+               tempo_bpm: float = 100.0) -> HandTerms | None:
+    """Every cost of one hand's problem under the ergonomic (or measured) model."""
     if not hp.events:
         return None
     states, unary = _cached_states(hp, model)
@@ -158,7 +181,7 @@ def solve_hand(hp: HandProblem, model: CostModel, table: MeasuredTable | None = 
     sizes = [25] * len(mono_idx) + [
         len(states[i]) * len(states[i + 1]) * states[i].shape[1] * states[i + 1].shape[1]
         for i in other_idx]
-    trans: list[np.ndarray] = []
+    flat, total = {}, np.zeros(0)
     if chunks:
         keys = chunks[0].keys()
         flat = {k: np.concatenate([c[k] for c in chunks]) for k in keys}
@@ -167,16 +190,88 @@ def solve_hand(hp: HandProblem, model: CostModel, table: MeasuredTable | None = 
                            leap=flat["leap"], sa=flat["sa"], sb=flat["sb"])
         total = sum(parts.values())
         total = _measured_override(total, flat, hp.hand, table, tempo_bpm)
-        trans = [None] * n_tr
-        start = 0
-        for i, n in zip(order, sizes):
-            sa, sb = states[i], states[i + 1]
-            m = total[start:start + n].reshape(len(sa), len(sb), -1)
-            trans[i] = m[..., 0] if m.shape[-1] == 1 else np.where(m.max(-1) >= BIG, BIG, m.mean(-1))
-            start += n
     tri = triple_tensors(hp, states, model)
+    cells = (cell_index(flat["fa"], flat["fb"], flat["sb"] - flat["sa"], flat["ba"], flat["bb"])
+             if len(total) else np.zeros(0, int))  # semitones in the mirrored frame
+    return HandTerms(list(states), list(unary), flat, total, order, sizes, tri, hp.hand, cells,
+                     triple_cells(hp, states))
+
+
+_TRI_FULL = tri_index(*(np.indices((5, 5, 5)) + 1), -MOVE_LEAP, -MOVE_LEAP)  # both moves class 0
+_N_MOVES = TRI_SHAPE[-1]
+
+
+def triple_cells(hp: HandProblem, states: list[np.ndarray]) -> list[np.ndarray | None]:
+    """Per event i with single notes at i-1, i, i+1: the learned three-note table's cell
+    of every (S_{i-1}, S_i, S_{i+1}) (`learned.tri_index`); None elsewhere."""
+    n = len(hp.events)
+    out: list[np.ndarray | None] = [None] * n
+    ev = hp.events
+    for i in range(1, n - 1):
+        sa, sb, sc = states[i - 1], states[i], states[i + 1]
+        if sa.shape[1] != 1 or sb.shape[1] != 1 or sc.shape[1] != 1:
+            continue
+        m1, m2 = move_class([ev[i].semi[0] - ev[i - 1].semi[0], ev[i + 1].semi[0] - ev[i].semi[0]])
+        full = _TRI_FULL + (int(m1) * _N_MOVES + int(m2))  # the moves are the last two axes
+        if len(sa) == 5 and len(sb) == 5 and len(sc) == 5:
+            out[i] = full
+        else:
+            out[i] = full[np.ix_(sa[:, 0] - 1, sb[:, 0] - 1, sc[:, 0] - 1)]
+    return out
+
+
+def _scaled(c: np.ndarray, w: float) -> np.ndarray:
+    """w × an ergonomic cost, an impossible one (≥ BIG) left impossible."""
+    return np.where(c >= BIG, c, w * c)
+
+
+def solve_terms(terms: HandTerms, learned: LearnedModel | None = None) -> HandSolution:
+    """The exact Viterbi over a hand's costs; with a learned model, its −log P on every
+    transition plus its ergonomic weight × the ergonomic costs (`learned.py`)."""
+    states, unary, total, tri = terms.states, terms.unary, terms.total, terms.tri
+    if learned is not None:
+        w = learned.weights.ergonomic
+        unary = [_scaled(u, w) for u in unary]
+        t3 = learned.tri.ravel()
+        tri = [None if c is None else (0.0 if g is None else w * g) + t3[c]
+               for g, c in zip(tri, terms.tri_cells)]
+        if len(total):
+            lc = learned.cost.ravel()[terms.cells]
+            total = np.where(total >= BIG, BIG, w * total + lc)
+    n_tr = len(states) - 1
+    trans: list[np.ndarray] = [None] * n_tr
+    start = 0
+    for i, n in zip(terms.order, terms.sizes):
+        sa, sb = states[i], states[i + 1]
+        m = total[start:start + n].reshape(len(sa), len(sb), -1)
+        trans[i] = m[..., 0] if m.shape[-1] == 1 else np.where(m.max(-1) >= BIG, BIG, m.mean(-1))
+        start += n
     choice, cost = viterbi2(list(unary), trans, tri)
-    return HandSolution(list(states), list(unary), trans, choice, cost, tri)
+    erg = None if learned is None else chosen_ergonomic(terms, choice)
+    return HandSolution(list(states), list(unary), trans, choice, cost, tri, erg)
+
+
+def chosen_ergonomic(terms: HandTerms, choice: np.ndarray) -> np.ndarray:
+    """The ergonomic cost (unweighted) of each transition of a path: the learned costs
+    are log-probabilities, not strain, so a transition is reported as costly on this."""
+    out = np.zeros(max(len(terms.states) - 1, 0))
+    start = 0
+    for i, n in zip(terms.order, terms.sizes):
+        na, nb = len(terms.states[i]), len(terms.states[i + 1])
+        m = terms.total[start:start + n].reshape(na, nb, -1)[choice[i], choice[i + 1]]
+        out[i] = BIG if m.max() >= BIG else m.mean()
+        start += n
+    for i, g in enumerate(terms.tri):  # three-note rules count with transition i, as the
+        if g is not None and i < len(out):  # solver's report does
+            out[i] += float(g[choice[i - 1], choice[i], choice[i + 1]])
+    return out
+
+
+def solve_hand(hp: HandProblem, model: CostModel, table: MeasuredTable | None = None,
+               tempo_bpm: float = 100.0, learned: LearnedModel | None = None
+               ) -> HandSolution | None:
+    terms = hand_terms(hp, model, table, tempo_bpm)
+    return None if terms is None else solve_terms(terms, learned)
 
 
 _F3 = np.indices((5, 5, 5)).reshape(3, -1) + 1  # every (f1, f2, f3)
@@ -270,9 +365,11 @@ def viterbi(unary: list[np.ndarray], trans: list[np.ndarray]) -> tuple[np.ndarra
     return path, float(v[path[-1]])
 
 
-def transition_breakdown(hp: HandProblem, sol: HandSolution, i: int, model: CostModel) -> dict:
+def transition_breakdown(hp: HandProblem, sol: HandSolution, i: int, model: CostModel,
+                         learned: LearnedModel | None = None) -> dict:
     """Cost of the chosen transition from hand event i to i+1, split by rule, plus the
-    per-state costs of event i+1 (for the app's cost-breakdown popup)."""
+    per-state costs of event i+1 (for the app's cost-breakdown popup). With a learned
+    model the rules are scaled by its ergonomic weight and "learned" is its −log P."""
     a, b = hp.events[i], hp.events[i + 1]
     sa = sol.states[i][sol.choice[i]][None, :]
     sb = sol.states[i + 1][sol.choice[i + 1]][None, :]
@@ -297,6 +394,11 @@ def transition_breakdown(hp: HandProblem, sol: HandSolution, i: int, model: Cost
     vc, _ = chord_costs(xs, sb, b.loud, model)
     out["chord_span"] = float(vc[0])
     out["note"] = float(note_costs(xs, b.black[None, :], sb, b.loud, model).sum())
+    if learned is not None:
+        w = learned.weights.ergonomic
+        out = {k: (v if v >= BIG else w * v) for k, v in out.items()}
+        out["learned"] = float(np.mean(learned.lookup(inp["fa"], inp["fb"], inp["sb"] - inp["sa"],
+                                                      inp["ba"], inp["bb"])))
     out["total"] = float(sol.trans[i][sol.choice[i], sol.choice[i + 1]]
                          + sol.unary[i + 1][sol.choice[i + 1]] + tri_total)
     return out
