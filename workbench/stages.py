@@ -42,6 +42,9 @@ class Param:
     choices: tuple | None = None
     live: bool = False  # a change re-runs only `solve`, cheap enough for a slider
     log: bool = False  # a slider over this range should be logarithmic
+    # one of the stage's main parameters: shown first; the others go under "Advanced"
+    # in the app's panel (when a stage marks none, all show)
+    main: bool = False
 
 
 @dataclass(frozen=True)

@@ -18,12 +18,12 @@ _PRESETS = tuple(presets())
 
 @dataclass
 class BoneSolverParams:
-    frame_rate: Annotated[float, Param("frames per second of the animation", "Hz", 24, 480)] = 120.0
-    hand_size: Annotated[str, Param("hand-size preset (anatomy.toml)", choices=_PRESETS)] = "medium"
+    frame_rate: Annotated[float, Param("frames per second of the animation", "Hz", 24, 480, main=True)] = 120.0
+    hand_size: Annotated[str, Param("hand-size preset (anatomy.toml)", choices=_PRESETS, main=True)] = "medium"
     loudness_scale: Annotated[float, Param("multiplies every MIDI velocity before the "
                                            "velocity → fingertip-speed map", "", 0.1, 4.0)] = 1.0
     tempo_bpm: Annotated[float, Param("tempo for a score without note times (0: the score's)",
-                                      "BPM", 0, 400)] = 0.0
+                                      "BPM", 0, 400, main=True)] = 0.0
     multistart: Annotated[int, Param("random starts per approach search", "", 1, 32)] = 4
     iterations: Annotated[int, Param("local-search iterations per start", "", 1, 40)] = 6
     seed: Annotated[int, Param("random seed of the multi-start search", "", 0, 2 ** 31 - 1)] = 0

@@ -23,18 +23,18 @@ DYNAMICS = ("score", "pp", "p", "mp", "mf", "f", "ff")
 @dataclass
 class FingeringParams:
     tempo_bpm: Annotated[float, Param("tempo (quarter notes per minute); 0 = the score's",
-                                      unit="bpm", min=0.0, max=400.0, step=1.0)] = 0.0
+                                      unit="bpm", min=0.0, max=400.0, step=1.0, main=True)] = 0.0
     dynamic: Annotated[str, Param("loudness for the cost model; 'score' = the score's dynamics",
-                                  choices=DYNAMICS)] = "score"
+                                  choices=DYNAMICS, main=True)] = "score"
     keep_given: Annotated[bool, Param("treat fingers of a PIG input as constraints "
-                                      "(MusicXML fingering marks always are)")] = False
+                                      "(MusicXML fingering marks always are)", main=True)] = False
     use_marks: Annotated[bool, Param("treat MusicXML fingering marks as constraints")] = True
     cost_table: Annotated[str, Param("measured cost table (CSV or TOML [[cost]]), or a TOML "
                                      "[weights] file for the default model; empty = default")] = ""
     costly_threshold: Annotated[float, Param("report transitions costing more than this",
                                              unit="points", min=0.0, max=1000.0)] = COSTLY_DEFAULT
     pins: Annotated[str, Param("fingers set by hand, as constraints: NOTE:FINGER, … (note index "
-                               "in the output's order; the app writes this from your finger edits)")] = ""
+                               "in the output's order; the app writes this from your finger edits)", main=True)] = ""
 
 
 @register_edit_op("fingering", "set_finger")

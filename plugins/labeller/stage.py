@@ -23,7 +23,7 @@ from .track import TrackParams
 @dataclass
 class LabellerParams:
     gate_mm: Annotated[float, Param("admissible radius around a tracked marker's prediction",
-                                    unit="mm", min=1.0, max=100.0)] = 10.0
+                                    unit="mm", min=1.0, max=100.0, main=True)] = 10.0
     grow_mm_per_frame: Annotated[float, Param("growth of the radius while a marker is missing",
                                               unit="mm/frame", min=0.0, max=10.0)] = 0.6
     reacquire_mm: Annotated[float, Param("largest radius for a marker coming back after a long gap",
@@ -35,10 +35,10 @@ class LabellerParams:
     hint_bonus: Annotated[float, Param("cost bonus when a system label agrees (system captures)",
                                        min=0.0, max=5.0)] = 0.5
     max_fill_gap: Annotated[int, Param("longest interior gap filled by link-constrained interpolation",
-                                       unit="frames", min=0, max=100000)] = 240
+                                       unit="frames", min=0, max=100000, main=True)] = 240
     max_spline_gap: Annotated[int, Param("longest gap filled by a plain spline when no anchor is seen",
                                          unit="frames", min=0, max=10000)] = 24
-    repair_swaps: Annotated[bool, Param("detect and repair swaps by link violations")] = True
+    repair_swaps: Annotated[bool, Param("detect and repair swaps by link violations", main=True)] = True
 
     def to_label_params(self) -> LabelParams:
         return LabelParams(

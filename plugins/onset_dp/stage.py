@@ -32,10 +32,10 @@ ROLL_LEAD_MS = 12.0  # a roll's earlier note must lead the chord's onset by more
 class OnsetParams:
     noise: Annotated[float, Param(
         "noise coefficient: weight of the energy outside an event's bands (SPEC §2 N_i)",
-        min=0.0, max=10.0, step=0.01, live=True, log=True)] = 0.1
+        min=0.0, max=10.0, step=0.01, live=True, log=True, main=True)] = 0.1
     skip: Annotated[bool, Param(
         "let the DP leave out (skip) events it cannot find: a note the pianist omitted or "
-        "played wrong must not drag its neighbours", live=True)] = True
+        "played wrong must not drag its neighbours", live=True, main=True)] = True
     skip_below: Annotated[float, Param(
         "an event is skipped where the weight W it can take between its neighbours stays "
         "below this (W is ~1 at a clear onset, ~0 where nothing of the event rises); "
@@ -54,13 +54,13 @@ class OnsetParams:
         "pitch must not pull that event onto itself)", live=True)] = True
     low_confidence: Annotated[float, Param(
         "events with a confidence below this are listed as problems", min=0.0, max=1.0,
-        step=0.05, live=True)] = 0.3
+        step=0.05, live=True, main=True)] = 0.3
     refine_share: Annotated[float, Param(
         "refinement: earliest fine peak reaching this share of the window's highest",
         min=0.05, max=1.0, step=0.05, live=True)] = 0.5
     latency_ms: Annotated[float, Param(
         "constant subtracted from every refined onset (analysis-window lead/lag)",
-        unit="ms", min=-100.0, max=100.0, live=True)] = 0.0
+        unit="ms", min=-100.0, max=100.0, live=True, main=True)] = 0.0
     hop_ms: Annotated[float, Param(
         "DP frame length (a multiple of the 5.8 ms fine hop)", unit="ms", min=5.0,
         max=60.0)] = 17.4

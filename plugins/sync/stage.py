@@ -22,13 +22,13 @@ from .warp import monotone_anchors, robust_anchors, warp_capture
 class SyncParams:
     threshold_mm: Annotated[float, Param("a key counts as down when it sinks more than this "
                                          "(of the 10 mm key dip; soft notes go 4 mm down)",
-                                         unit="mm", min=0.5, max=9.5)] = 3.0
+                                         unit="mm", min=0.5, max=9.5, main=True)] = 3.0
     min_down_s: Annotated[float, Param("and stays down at least this long", unit="s",
                                        min=0.0, max=0.5)] = 0.025
     method: Annotated[str, Param("time-warp: smooth = monotone C1 map (continuous speed); "
                                  "paper = insert/remove frames evenly per segment; "
                                  "linear = piecewise-linear map",
-                                 choices=("smooth", "paper", "linear"))] = "smooth"
+                                 choices=("smooth", "paper", "linear"), main=True)] = "smooth"
     chord_window_s: Annotated[float, Param("keys of one chord go down within this window",
                                            unit="s", min=0.005, max=0.5)] = 0.08
     validate_keys: Annotated[bool, Param("check key-marker samples against the keyboard "
@@ -36,7 +36,7 @@ class SyncParams:
                                          "spikes unused) and take the key's point back "
                                          "from a swapped label")] = True
     use_fingertips: Annotated[bool, Param("keys or presses the key marker does not show: "
-                                          "detect from the fingertip nail markers")] = True
+                                          "detect from the fingertip nail markers", main=True)] = True
     nail_height_mm: Annotated[float, Param("nail marker height above the key top at contact "
                                            "when the take gives none to calibrate it",
                                            unit="mm", min=0.0, max=30.0)] = 8.0

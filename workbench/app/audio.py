@@ -2,8 +2,9 @@
 
 `AudioClock` plays the session's recording through a `QAudioSink` in push mode: a timer
 keeps the device buffer full with the samples from the play position on, resampled on
-the fly for the playback speed (`render_chunk`, linear interpolation; speed changes the
-pitch, as a tape would). The time it reports is the play position plus what the device
+the fly for the playback speed. At 1× it is `render_chunk` (linear interpolation); slowed
+down (¼×, ½× for a close look) the audio keeps its pitch by default (`render_stretch`, a
+grain overlap-add), or is muted, or plays as a tape would (`slow_mode`). The time it reports is the play position plus what the device
 has processed (`processedUSecs`), so the views follow what is heard, not a wall clock
 that drifts from it. Past the recording's end it plays silence so the clock keeps going
 to the end of the timeline (a capture may be longer than the audio).
@@ -39,6 +40,39 @@ def render_chunk(samples: np.ndarray, rate_in: float, pos: float, speed: float, 
         fr = (x[ok] - i0).astype(np.float32)
         out[ok] = samples[i0] * (1 - fr) + samples[i1] * fr
     return out, float(pos + step * n_out)
+
+
+GRAIN_OUT = 1024  # output samples between grains of the pitch-keeping stretch (~21 ms at 48 kHz)
+
+
+def render_stretch(samples: np.ndarray, rate_in: float, src0: float, speed: float, k0: int,
+                   n_out: int, rate_out: float, hop: int = GRAIN_OUT) -> np.ndarray:
+    """Output samples k0 … k0+n_out−1 of the recording from input sample `src0` on,
+    slowed (or sped) to `speed` with its pitch kept: overlap-add of Hann grains two hops
+    long, grain g read at the original rate from input position src0 + g·hop·speed·(rate_in
+    / rate_out). Each output sample depends only on its index, so consecutive chunks join
+    without a seam and a seek simply restarts at k0 = 0."""
+    k = k0 + np.arange(n_out, dtype=np.int64)
+    r = float(rate_in) / float(rate_out)
+    n = len(samples)
+    out = np.zeros(n_out, dtype=np.float32)
+    g1 = k // hop
+    for g in (g1, g1 - 1):
+        off = k - g * hop  # 0 … 2·hop−1 within the grain
+        w = 0.5 - 0.5 * np.cos(np.pi * off / hop)  # periodic Hann: two overlapping sum to 1
+        w[g < 0] = 0.0
+        x = src0 + g * hop * speed * r + off * r
+        ok = (x >= 0) & (x <= n - 1) & (w > 0)
+        if ok.any() and n:
+            i0 = np.floor(x[ok]).astype(np.int64)
+            i1 = np.minimum(i0 + 1, n - 1)
+            fr = (x[ok] - i0).astype(np.float32)
+            out[ok] += (w[ok] * (samples[i0] * (1 - fr) + samples[i1] * fr)).astype(np.float32)
+    return out
+
+
+# what slowed-down (or sped-up) audio does: keep its pitch, go silent, or play as a tape
+SLOW_MODES = ("keep pitch", "mute", "tape")
 
 
 def audio_device_status() -> tuple[bool, str]:
@@ -80,6 +114,8 @@ class AudioClock(QObject):
         self._last_wall = 0.0
         self.reason = ""
         self.device = ""
+        self.slow_mode = SLOW_MODES[0]  # at a speed other than 1×
+        self._k = 0  # output samples written since the start (the stretch's index)
         self._timer = QTimer(self)
         self._timer.setInterval(self.FEED_MS)
         self._timer.timeout.connect(self._feed)
@@ -133,6 +169,7 @@ class AudioClock(QObject):
                 return False
             self._t0, self._speed = float(t0), float(speed)
             self._pos = self._t0 * self.recording.rate
+            self._k = 0
             self._io = self.sink.start()
             if self._io is None:
                 self.reason = f"{self.device}: the device did not start"
@@ -165,8 +202,16 @@ class AudioClock(QObject):
         free = self.sink.bytesFree() // frame_bytes
         if free <= 0:
             return
-        y, self._pos = render_chunk(self._samples, self.recording.rate, self._pos, self._speed,
-                                    int(free), self._rate_out)
+        mode = "tape" if abs(self._speed - 1.0) < 1e-9 else self.slow_mode
+        if mode == "tape":
+            y, self._pos = render_chunk(self._samples, self.recording.rate, self._pos, self._speed,
+                                        int(free), self._rate_out)
+        elif mode == "mute":
+            y = np.zeros(int(free), dtype=np.float32)
+        else:
+            y = render_stretch(self._samples, self.recording.rate, self._t0 * self.recording.rate,
+                               self._speed, self._k, int(free), self._rate_out)
+        self._k += int(free)
         pcm = (np.clip(y, -1.0, 1.0) * 32767).astype("<i2")
         if self._channels > 1:
             pcm = np.repeat(pcm, self._channels)

@@ -367,3 +367,193 @@ def sync_error_rgb(err_s: np.ndarray, frame_s: float) -> np.ndarray:
     rgb[ok & (err > frame_s + 1e-9) & (err <= 0.025)] = (255, 179, 0)
     rgb[ok & (err > 0.025)] = (229, 57, 53)
     return rgb
+
+
+# ------------------------------------------------------------- marker list, onsets
+@dataclass
+class MarkerRow:
+    """One marker of a labelled capture: its gaps, missing and filled frames."""
+
+    name: str
+    gaps: int
+    missing: int
+    filled: int
+
+
+def marker_rows(cap: Capture) -> list[MarkerRow]:
+    """Per marker of `cap`, how many gaps it has and how many frames are missing or filled."""
+    pres = cap.present
+    gaps: dict[str, int] = {}
+    for name, _s, _e in cap.gaps():
+        gaps[name] = gaps.get(name, 0) + 1
+    filled = cap.filled.sum(axis=0) if cap.filled is not None else np.zeros(cap.n_markers, int)
+    return [MarkerRow(n, gaps.get(n, 0), int((~pres[:, j]).sum()), int(filled[j]))
+            for j, n in enumerate(cap.names)]
+
+
+@dataclass
+class MovedOnset:
+    """An event whose onset moved by a parameter change: old and new time (NaN when
+    skipped) and the shift in ms (inf when it became or stopped being skipped)."""
+
+    event: int
+    old_s: float
+    new_s: float
+
+    @property
+    def shift_ms(self) -> float:
+        if np.isfinite(self.old_s) and np.isfinite(self.new_s):
+            return 1000.0 * (self.new_s - self.old_s)
+        return float("inf")
+
+
+def moved_onsets(before: Onsets | None, after: Onsets | None,
+                 threshold_s: float = 0.025) -> list[MovedOnset]:
+    """Events whose onset moved more than `threshold_s` between two results (or became,
+    or stopped being, skipped), the largest move first."""
+    if before is None or after is None:
+        return []
+    old = {int(e): float(t) for e, t in zip(before.events, before.times_s)}
+    out = []
+    for e, t in zip(after.events, after.times_s):
+        o = old.get(int(e))
+        if o is None:
+            continue
+        t = float(t)
+        if np.isfinite(o) != np.isfinite(t) or (np.isfinite(o) and abs(t - o) > threshold_s):
+            out.append(MovedOnset(int(e), o, t))
+    return sorted(out, key=lambda m: -abs(m.shift_ms))
+
+
+# ------------------------------------------------------------ keystroke feedback
+TIP_MM = (2.0, 5.0)      # fingertip error: green up to 2 mm, amber up to 5, red beyond
+TIMING_MS = (10.0, 25.0)  # timing error: green up to 10 ms, amber up to 25, red beyond
+GRADE_RGB = {"green": (0.30, 0.85, 0.40), "amber": (1.00, 0.70, 0.15), "red": (0.95, 0.25, 0.25)}
+
+
+def grade(value: float | None, limits: tuple[float, float]) -> int:
+    """0 green, 1 amber, 2 red for an error against its (green, amber) limits; −1 unknown."""
+    if value is None or not np.isfinite(value):
+        return -1
+    v = abs(float(value))
+    return 0 if v <= limits[0] else (1 if v <= limits[1] else 2)
+
+
+@dataclass
+class KeyMark:
+    """One keystroke of the bone model as the playback shows it: when, which key and hand,
+    the fingertip's distance from its target at the strike and the strike's distance from
+    the audio onset of that key, and the worse of the two grades."""
+
+    time_s: float
+    midi: int
+    hand: str
+    finger: int
+    tip_mm: float | None
+    timing_ms: float | None
+    unreachable: str = ""
+
+    @property
+    def grade(self) -> str:
+        if self.unreachable:
+            return "red"
+        g = max(grade(self.tip_mm, TIP_MM), grade(self.timing_ms, TIMING_MS))
+        return ("green", "amber", "red")[max(g, 0)]
+
+    def label(self) -> str:
+        tip = f"tip {self.tip_mm:.1f} mm" if self.tip_mm is not None else "tip –"
+        tim = f"{self.timing_ms:+.0f} ms" if self.timing_ms is not None else "onset –"
+        hand = "R" if self.hand.startswith("r") else "L"
+        return f"{note_name(self.midi)} {hand}{self.finger}  {tip}  {tim}" + (
+            "  UNREACHABLE" if self.unreachable else "")
+
+
+def key_marks(rows: list[dict] | None, onsets: Onsets | None, window_s: float = 0.15) -> list[KeyMark]:
+    """The bone-model report's keystrokes (`out/animation.json`) with their timing error
+    against the nearest detected onset of an event holding that key (within `window_s`)."""
+    out = []
+    on_t: dict[int, np.ndarray] = {}
+    if onsets is not None:
+        acc: dict[int, list[float]] = {}
+        for t, ps in zip(onsets.times_s, onsets.pitches):
+            if np.isfinite(t):
+                for p in ps:
+                    acc.setdefault(int(p), []).append(float(t))
+        on_t = {p: np.sort(np.array(v)) for p, v in acc.items()}
+    for r in rows or []:
+        try:
+            t, midi = float(r["time_s"]), int(r["midi"])
+        except (KeyError, TypeError, ValueError):
+            continue
+        timing = None
+        ts = on_t.get(midi)
+        if ts is not None and len(ts):
+            d = ts - t
+            k = int(np.argmin(np.abs(d)))
+            if abs(d[k]) <= window_s:
+                timing = -1000.0 * float(d[k])  # strike after the onset: positive
+        err = r.get("error_mm")
+        out.append(KeyMark(t, midi, str(r.get("hand", "right")), int(r.get("finger") or 0),
+                           None if err is None else float(err), timing, str(r.get("unreachable") or "")))
+    return sorted(out, key=lambda m: m.time_s)
+
+
+def hand_joint_groups(names: list[str]) -> dict[str, np.ndarray]:
+    """Joint indices of each hand ('right', 'left') below the wrist (wrist included):
+    what the close-up camera frames."""
+    out = {}
+    for side, pre in (("right", "R_"), ("left", "L_")):
+        idx = [j for j, n in enumerate(names) if n.upper().startswith(pre)
+               and not any(a in n.upper() for a in ARM_PARTS)]
+        if idx:
+            out[side] = np.array(idx, dtype=int)
+    return out
+
+
+def follow_track(world: np.ndarray, names: list[str], rate: float, marks: list[KeyMark],
+                 keys_down: np.ndarray | None = None, smooth_s: float = 0.6) -> np.ndarray:
+    """Per frame, the point the close-up camera looks at: the centroid of the *active*
+    hand (the one with the most keystrokes within ±0.4 s, else the one nearest the keys
+    held down, else the one active before), moving-averaged over `smooth_s` so a change
+    of hand pans rather than cuts. NaN rows where nothing is known."""
+    n = len(world)
+    groups = hand_joint_groups(names)
+    if not groups or n == 0:
+        return np.full((n, 3), np.nan)
+    cents = {h: np.nanmean(world[:, ix], axis=1) for h, ix in groups.items()}
+    hands = list(cents)
+    t = np.arange(n) / rate
+    score = np.zeros((n, len(hands)))
+    if marks:
+        mt = np.array([m.time_s for m in marks])
+        for k, h in enumerate(hands):
+            sel = np.array([m.hand.startswith(h[0]) for m in marks])
+            ts = np.sort(mt[sel])
+            score[:, k] = np.searchsorted(ts, t + 0.4) - np.searchsorted(ts, t - 0.4)
+    if keys_down is not None and len(keys_down) == n and not score.any():
+        from ..model.keyboard import standard_keyboard
+
+        kx = np.array([k.centre_x for k in standard_keyboard()])
+        down = keys_down > 0.5
+        for f in np.flatnonzero(down.any(axis=1)):
+            x = kx[down[f]].mean()
+            d = [abs(cents[h][f, 0] - x) if np.isfinite(cents[h][f, 0]) else np.inf for h in hands]
+            score[f, int(np.argmin(d))] = 1.0
+    active = np.full(n, -1)
+    cur = 0
+    for f in range(n):
+        if score[f].max() > 0:
+            cur = int(np.argmax(score[f]))
+        active[f] = cur
+    c = np.stack([cents[h] for h in hands], axis=0)  # hands × frames × 3
+    focus = c[active, np.arange(n)]
+    w = max(int(round(smooth_s * rate)), 1)
+    ok = np.isfinite(focus).all(axis=1)
+    filled = np.where(ok[:, None], focus, 0.0)
+    kern = np.ones(w)
+    num = np.stack([np.convolve(filled[:, i], kern, mode="same") for i in range(3)], axis=1)
+    den = np.convolve(ok.astype(float), kern, mode="same")
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = num / den[:, None]
+    out[den == 0] = np.nan
+    return out

@@ -45,6 +45,7 @@ class ViewData:
     captures: dict[str, Capture] = field(default_factory=dict)
     motion: Motion | None = None
     keystrokes: list[Keystroke] = field(default_factory=list)
+    strikes: list[dict] = field(default_factory=list)  # the bone model's keystrokes (its report)
     truth_keystrokes: np.ndarray | None = None
     problems: list[Problem] = field(default_factory=list)
     messages: list[str] = field(default_factory=list)
@@ -113,6 +114,9 @@ def load_view_data(session: Session, progress: Progress | None = None) -> ViewDa
             data.keystrokes.append(Keystroke(k.get("event"), k.get("capture_time_s"),
                                              k.get("synced_time_s"), k.get("onset_s")))
     data.clock_map = ClockMap.from_keystrokes(data.keystrokes)
+    if data.motion is not None:
+        arep = _try(data, "animation report", lambda: session.report("animation")) or {}
+        data.strikes = [k for k in arep.get("keystrokes", []) or [] if isinstance(k, dict)]
     progress(0.95, "problems")
     data.problems = _try(data, "problems", session.problems) or []
     progress(1.0, "loaded")

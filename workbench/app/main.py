@@ -15,12 +15,15 @@ from __future__ import annotations
 import os
 import sys
 from pathlib import Path
+
+import numpy as np
 from typing import Any
 
 from PyQt6.QtCore import Qt, QTimer
 from PyQt6.QtGui import QAction, QKeySequence, QShortcut
+from PyQt6.QtGui import QActionGroup
 from PyQt6.QtWidgets import (QApplication, QDockWidget, QFileDialog, QLabel, QMainWindow,
-                             QMessageBox, QProgressBar, QPushButton, QSplitter,
+                             QMessageBox, QProgressBar, QPushButton, QSplitter, QTabWidget,
                              QWidget)
 
 from ..errors import InputError
@@ -37,6 +40,7 @@ from .pipeline_panel import PipelinePanel, stage_statuses
 from .problems_panel import ProblemsPanel
 from .qt_timeline import TimelineAdapter
 from .session_panel import SessionPanel, session_states
+from .side_panels import MarkerList, OnsetTable
 from .timeline import Timeline
 from .transport import Transport
 from .undo import UndoController
@@ -53,7 +57,7 @@ def bundled_sample_session() -> Path:
 
 class MainWindow(QMainWindow):
     def __init__(self, session: str | Path | Session | None = None, dialogs: bool = True,
-                 registry_=None) -> None:
+                 registry_=None, workspace: str | None = None, settings=None) -> None:
         super().__init__()
         self.setWindowTitle(APP_NAME)
         self.resize(1600, 1000)
@@ -74,6 +78,11 @@ class MainWindow(QMainWindow):
         self._stage_jobs: dict[str, Any] = {}
         self._live_job = None
         self._live_pending: str | None = None
+        self._live_before = None  # (onsets, parameter, old value) before a live change
+        self._live_last = -1e9
+        self._live_value: dict[tuple[str, str], Any] = {}
+        self._live_what = None
+        self._live_result = False
         self._load_job = None
         self._load_token = 0
         self._status_job = None
@@ -84,8 +93,12 @@ class MainWindow(QMainWindow):
         self._explain_token = 0
         self._build_views()
         self._build_docks()
+        from .workspace_layout import WorkspaceSwitcher
+
+        self.workspaces = WorkspaceSwitcher(self, settings)
         self._build_menus()
         self._build_status_bar()
+        self.workspaces.set(workspace or self.workspaces.initial())
         self.timeline.timeChanged.connect(self._time_changed)
         if session is not None:
             self.open_session(session)
@@ -109,6 +122,7 @@ class MainWindow(QMainWindow):
         three_d.addWidget(self.trajectories)
         three_d.addWidget(self.playback)
         three_d.setSizes([500, 500])
+        self.three_d = three_d
         centre = QSplitter(Qt.Orientation.Vertical)
         centre.addWidget(self.spectrogram)
         centre.addWidget(self.score_view)
@@ -145,10 +159,17 @@ class MainWindow(QMainWindow):
         self.left_dock.setMinimumWidth(330)
         self.addDockWidget(Qt.DockWidgetArea.LeftDockWidgetArea, self.left_dock)
         self.problems = ProblemsPanel()
-        self.right_dock = QDockWidget("Problems", self)
+        self.markers_list = MarkerList()
+        self.onset_table = OnsetTable()
+        self.side_tabs = QTabWidget()
+        self.side_tabs.addTab(self.problems, "Problems")
+        self.side_tabs.addTab(self.markers_list, "Markers")
+        self.side_tabs.addTab(self.onset_table, "Onsets")
+        self.side_tab_names = ("problems", "markers", "onsets")
+        self.right_dock = QDockWidget("Problems · Markers · Onsets", self)
         self.right_dock.setObjectName("problems")
-        self.right_dock.setWidget(self.problems)
-        self.right_dock.setMinimumWidth(280)
+        self.right_dock.setWidget(self.side_tabs)
+        self.right_dock.setMinimumWidth(260)
         self.addDockWidget(Qt.DockWidgetArea.RightDockWidgetArea, self.right_dock)
         self.transport = Transport(self.timeline)
         self.transport.frame_of = self._shown_frame
@@ -166,6 +187,8 @@ class MainWindow(QMainWindow):
         self.pipeline.paramChanged.connect(self.param_changed)
         self.pipeline.liveParamChanged.connect(self.live_param_changed)
         self.problems.problemActivated.connect(self.go_to_problem)
+        self.markers_list.markerChosen.connect(lambda m: self.select_marker(m, focus=True))
+        self.onset_table.eventChosen.connect(self._onset_chosen)
 
     def _build_menus(self) -> None:
         mb = self.menuBar()
@@ -212,6 +235,8 @@ class MainWindow(QMainWindow):
         a.triggered.connect(self.jobs.cancel_all)
         r.addAction(a)
         v = mb.addMenu("&View")
+        self.workspaces.build_menu(v)
+        v.addSeparator()
         for dock in (self.left_dock, self.right_dock):
             v.addAction(dock.toggleViewAction())
         v.addSeparator()
@@ -228,7 +253,8 @@ class MainWindow(QMainWindow):
         for key, fn in (("Space", self.timeline.toggle), ("Left", lambda: self.timeline.model.step(-1)),
                         ("Right", lambda: self.timeline.model.step(1)),
                         ("Home", lambda: self.timeline.set_time(0.0)),
-                        ("End", lambda: self.timeline.set_time(self.timeline.model.duration))):
+                        ("End", lambda: self.timeline.set_time(self.timeline.model.duration)),
+                        ("F8", lambda: self.next_problem(1)), ("Shift+F8", lambda: self.next_problem(-1))):
             sc = QShortcut(QKeySequence(key), self)
             sc.setContext(Qt.ShortcutContext.ApplicationShortcut)
             sc.activated.connect(fn)
@@ -255,6 +281,45 @@ class MainWindow(QMainWindow):
             sb.addPermanentWidget(w)
         self.jobs.changed.connect(self._jobs_changed)
         self._jobs_changed()
+
+    # ============================================================ workspaces
+    def set_workspace(self, name: str):
+        """Switch to a workspace (labelling, onsets, motion, overview); Ctrl+1/2/3/4."""
+        return self.workspaces.set(name)
+
+    def workspace_changed(self, ws) -> None:
+        """After a switch: the workspace's stage panel opens, the window title says where."""
+        if ws.stage_output and self.session is not None:
+            stage = self.session.producer(ws.stage_output)
+            if stage is not None:
+                self.pipeline.select(stage.name)
+        if ws.name == "motion":
+            self.playback.camera("close")
+        base = f"{self.session.name} — {APP_NAME}" if self.session is not None else APP_NAME
+        self.setWindowTitle(f"{base} [{ws.title}]")
+
+    def main_view(self) -> QWidget:
+        """The current workspace's dominant view."""
+        return {"trajectories": self.trajectories, "playback": self.playback,
+                "spectrogram": self.spectrogram, "score": self.score_view}[self.workspaces.current.main]
+
+    def main_view_share(self) -> float:
+        """The share of the window's area the current workspace's main view takes."""
+        from .workspaces import view_share
+
+        v = self.main_view()
+        return view_share(v.width(), v.height(), self.width(), self.height()) if v.isVisible() else 0.0
+
+    def _onset_chosen(self, event: int) -> None:
+        """An event picked in the onset table: select it and put the time there."""
+        self.select_event(event)
+        on = self.data.onsets
+        if on is not None:
+            i = np.flatnonzero(on.events == event)
+            if len(i) and np.isfinite(on.times_s[i[0]]):
+                t = float(on.times_s[i[0]])
+                self.timeline.set_time(t)
+                self.spectrogram.set_view_range(t - 1.5, t + 3.0)
 
     # ============================================================ status bar
     def _clock_changed(self, source: str, reason: str = "") -> None:
@@ -327,6 +392,8 @@ class MainWindow(QMainWindow):
         self.selected_event = None
         self.setWindowTitle(f"{s.name} — {APP_NAME}")
         self.pipeline.populate(self.registry, s)
+        if self.workspaces.current is not None:
+            self.workspace_changed(self.workspaces.current)
         self.reload()
         return True
 
@@ -483,6 +550,8 @@ class MainWindow(QMainWindow):
         if not tl.playing:
             self._audio_ready()
         self.spectrogram.set_onsets(data.onsets)
+        self.spectrogram.set_previous_onsets(None)
+        self.onset_table.set_onsets(data.onsets)
         self.spectrogram.set_truth(data.truth_onsets)
         frame_s = 1.0 / tl.frame_rate if tl.frame_rate > 0 else 1 / 120
         self.spectrogram.set_keystrokes(data.keystrokes, data.onsets, frame_s)
@@ -525,6 +594,7 @@ class MainWindow(QMainWindow):
         if cap is not None and tv.clock == "capture" and tv.clock_map.synced:
             to_clock = tv.clock_map.to_capture
         self.transport.gaps.set_capture(cap, self.timeline.model.duration, to_clock)
+        self.markers_list.set_capture(cap)
         self.transport.gap_label.setText(f"gaps ({cap.n_markers})" if cap is not None and not cap.is_raw
                                          else "gaps")
 
@@ -538,7 +608,10 @@ class MainWindow(QMainWindow):
         if d.score is not None and len(d.score):
             times, _src = event_times(d.score, d.onsets)
             roll = roll_notes(d.score, times)
-        self.playback.set_data(d.motion, d.captures.get("markers"), d.captures.get("synced"), roll)
+        from .compute import key_marks
+
+        self.playback.set_data(d.motion, d.captures.get("markers"), d.captures.get("synced"), roll,
+                               key_marks(d.strikes, d.onsets))
         if self.selected_event is not None:
             self.score_view.select_event(self.selected_event)
 
@@ -583,6 +656,17 @@ class MainWindow(QMainWindow):
         if t is None:
             return None
         return cmap.audio_time("capture" if p.clock == "capture" else "audio", t)
+
+    def next_problem(self, delta: int = 1) -> Problem | None:
+        """F8 / Shift+F8: the next or previous finding, worst first; time, camera and
+        selection move there (the Problems tab comes to the front)."""
+        if not self.right_dock.isVisible():
+            self.right_dock.setVisible(True)
+        self.side_tabs.setCurrentWidget(self.problems)
+        p = self.problems.step(delta)
+        if p is None:
+            self.show_message("no problems to step through")
+        return p
 
     def go_to_problem(self, p: Problem) -> None:
         t = self.problem_time(p)
@@ -772,6 +856,32 @@ class MainWindow(QMainWindow):
         self.show_message(f"{target}: {len(frames)} points assigned (frames {edit['frames'][0]}–"
                           f"{edit['frames'][-1]})")
 
+    def _show_onset_changes(self) -> None:
+        """After a live re-solve: the onsets before the change stay faint in the
+        spectrogram and the events that moved more than 25 ms are listed; after any other
+        change of the onsets (an edit, a reload) the table simply shows them."""
+        from .compute import moved_onsets
+
+        if not self._live_result or self._live_before is None:
+            self.spectrogram.set_previous_onsets(None)
+            self.onset_table.set_onsets(self.data.onsets)
+            return
+        self._live_result = False
+        before, name, old = self._live_before
+        _stage, _n, new = self._live_what
+        moved = moved_onsets(before, self.data.onsets, 0.025)
+        self.spectrogram.set_previous_onsets(before)
+
+        def fmt(v):
+            return "the default" if v is None else (f"{v:.3g}" if isinstance(v, float) else str(v))
+
+        what = f"{name} {fmt(old)} → {fmt(new)}"
+        self.onset_table.set_onsets(self.data.onsets, moved, what)
+        self.last_moved = moved
+        if moved:
+            self.show_message(f"{what}: {len(moved)} events moved more than 25 ms "
+                              f"(the Onsets tab lists them; the old onsets are the faint rings)")
+
     def _edited(self, kind: str) -> None:
         if self.session is None:
             return
@@ -782,6 +892,7 @@ class MainWindow(QMainWindow):
                 self.show_error(error_line(exc))
                 return
             self.spectrogram.set_onsets(self.data.onsets)
+            self._show_onset_changes()
             self._draw_score_and_keys()
             self._time_changed(self.timeline.time)
         elif kind == "fingering" and self._fingering_stage() is not None:
@@ -798,6 +909,13 @@ class MainWindow(QMainWindow):
         if fs is not None and stage == fs.name and name == "pins":
             self._pins_typed(str(value or ""))
             return
+        import time as _time
+
+        if _time.monotonic() - self._live_last > 1.5:  # the value before a drag starts
+            try:
+                self._live_value[(stage, name)] = getattr(self.session.stage_params(stage), name, None)
+            except (InputError, ValueError):
+                pass
         try:
             self.session.set_stage_params(stage, {name: value})
         except (OSError, ValueError) as exc:
@@ -811,6 +929,14 @@ class MainWindow(QMainWindow):
         cls = self.pipeline.stages.get(stage)
         if cls is None or not cls.supports_resolve() or self.session.missing_inputs(cls):
             return
+        import time as _time
+
+        now = _time.monotonic()
+        if now - self._live_last > 1.5 or self._live_before is None:
+            # a new change (not the next step of one slider drag): what it is compared with
+            self._live_before = (self.data.onsets, name, self._live_value.get((stage, name)))
+        self._live_last = now
+        self._live_what = (stage, name, value)
         self._live_pending = stage
         if self._live_job is None:
             self._start_live()
@@ -829,6 +955,7 @@ class MainWindow(QMainWindow):
         def done(_rec) -> None:
             self._after_run(stage, reload=False)
             if "onsets" in self.pipeline.stages[stage].outputs:
+                self._live_result = True
                 self._edited("onsets")
                 self._weight_for(self.selected_event)
             else:
@@ -935,6 +1062,7 @@ class MainWindow(QMainWindow):
         return self.jobs.wait_idle(timeout_s)
 
     def closeEvent(self, e) -> None:
+        self.workspaces.store()
         self.timeline.model.pause()
         self.audio_clock.stop()
         self.jobs.cancel_all()

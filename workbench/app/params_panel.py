@@ -13,7 +13,8 @@ from typing import Any
 
 from PyQt6.QtCore import Qt, QTimer, pyqtSignal
 from PyQt6.QtWidgets import (QCheckBox, QComboBox, QDoubleSpinBox, QFormLayout, QHBoxLayout,
-                             QLabel, QLineEdit, QPushButton, QSlider, QSpinBox, QVBoxLayout,
+                             QLabel, QLineEdit, QPushButton, QSlider, QSpinBox, QToolButton,
+                             QVBoxLayout,
                              QWidget)
 
 from ..stages import ParamSpec, param_specs
@@ -137,8 +138,18 @@ def tooltip(spec: ParamSpec) -> str:
     return "<br>".join(parts)
 
 
+def split_main(specs: list[ParamSpec]) -> tuple[list[str], list[str]]:
+    """(main, advanced) parameter names in declaration order: the fields a stage marks
+    `Param(main=True)` come first, the rest are advanced; a stage that marks none has
+    every parameter main."""
+    main = [s.name for s in specs if s.meta.main]
+    if not main:
+        return [s.name for s in specs], []
+    return main, [s.name for s in specs if not s.meta.main]
+
+
 class ParamsPanel(QWidget):
-    """The generated form for one stage."""
+    """The generated form for one stage: its main parameters, then "Advanced"."""
 
     valueChanged = pyqtSignal(str, object)
     liveChanged = pyqtSignal(str, object)
@@ -158,13 +169,37 @@ class ParamsPanel(QWidget):
         self._throttle = QTimer(self)
         self._throttle.setInterval(throttle_ms)
         self._throttle.timeout.connect(self._flush_live)
-        for spec in self.specs:
+        self.main_names, self.advanced_names = split_main(self.specs)
+        self.advanced_box: QWidget | None = None
+        self.advanced_toggle: QToolButton | None = None
+        adv_form = form
+        if self.advanced_names:
+            # the rest under "Advanced", folded (ParaView's advanced properties)
+            self.advanced_toggle = QToolButton()
+            self.advanced_toggle.setCheckable(True)
+            self.advanced_toggle.setToolButtonStyle(Qt.ToolButtonStyle.ToolButtonTextBesideIcon)
+            self.advanced_toggle.setArrowType(Qt.ArrowType.RightArrow)
+            self.advanced_toggle.setText(f"Advanced ({len(self.advanced_names)})")
+            self.advanced_toggle.setToolTip("The stage's other parameters")
+            self.advanced_toggle.setStyleSheet("QToolButton { border: none; font-weight: bold; }")
+            self.advanced_toggle.toggled.connect(self.show_advanced)
+            self.advanced_box = QWidget()
+            adv_form = QFormLayout(self.advanced_box)
+            adv_form.setContentsMargins(8, 0, 0, 0)
+            adv_form.setFieldGrowthPolicy(QFormLayout.FieldGrowthPolicy.AllNonFixedFieldsGrow)
+        by_name = {s.name: s for s in self.specs}
+        for name in self.main_names + self.advanced_names:
+            spec = by_name[name]
             w = self._make(spec)
             w.setToolTip(tooltip(spec))
             label = QLabel(spec.name.replace("_", " ") + (" ⚡" if spec.meta.live else ""))
             label.setToolTip(tooltip(spec))
-            form.addRow(label, w)
+            (form if name in self.main_names else adv_form).addRow(label, w)
             self.widgets[spec.name] = w
+        if self.advanced_box is not None:
+            outer.addWidget(self.advanced_toggle)
+            outer.addWidget(self.advanced_box)
+            self.advanced_box.setVisible(False)
         if not self.specs:
             outer.addWidget(QLabel("This stage has no parameters."))
         else:
@@ -172,6 +207,16 @@ class ParamsPanel(QWidget):
             reset.clicked.connect(self.reset)
             outer.addWidget(reset, 0, Qt.AlignmentFlag.AlignRight)
         self.set_values(values or {})
+
+    def show_advanced(self, on: bool = True) -> None:
+        """Unfold (or fold) the Advanced parameters."""
+        if self.advanced_box is None:
+            return
+        self.advanced_toggle.blockSignals(True)
+        self.advanced_toggle.setChecked(on)
+        self.advanced_toggle.blockSignals(False)
+        self.advanced_toggle.setArrowType(Qt.ArrowType.DownArrow if on else Qt.ArrowType.RightArrow)
+        self.advanced_box.setVisible(on)
 
     # ---------------------------------------------------------------- widgets
     def _make(self, spec: ParamSpec) -> QWidget:

@@ -24,6 +24,30 @@ KIND_TITLES = {"gap": "gap", "fill": "fill", "swap": "swap", "ghost": "ghost",
                "unreachable": "unreachable", "error": "error"}
 
 
+# Triage order (worst first): a swap or a ghost corrupts the motion, an unreachable
+# keystroke or a penetration makes the animation wrong, a low-confidence onset may be
+# misplaced, a fill is usually right (it is listed so it can be checked).
+SEVERITY_RANK = {"error": 0, "swap": 1, "ghost": 2, "unreachable": 3, "impossible": 3,
+                 "penetration": 4, "low_confidence": 5, "skipped": 5, "costly_transition": 6,
+                 "gap": 7, "fill": 8}
+
+
+def rank(p: Problem) -> int:
+    """Triage rank of a finding (0 worst); unknown kinds sit by their severity."""
+    if p.kind in SEVERITY_RANK:
+        return SEVERITY_RANK[p.kind]
+    return {"error": 0, "warning": 5}.get(p.severity, 7)
+
+
+def triage_order(problems: list[Problem], groups: list[list[int]]) -> list[list[int]]:
+    """Groups worst first (by their worst member's rank), then the larger group, then time."""
+    def key(ix: list[int]):
+        first = problems[ix[0]]
+        t = first.time_s if first.time_s is not None else (first.frame if first.frame is not None else -1.0)
+        return (min(rank(problems[i]) for i in ix), -len(ix), t)
+    return sorted(groups, key=key)
+
+
 def where(p: Problem) -> str:
     parts = []
     if p.time_s is not None:
@@ -121,10 +145,17 @@ def what(p: Problem) -> str:
 
 
 class _Item(QTreeWidgetItem):
-    """A row that sorts the count and the time columns by number."""
+    """A row that sorts the kind column by triage order and the count and the time
+    columns by number."""
+
+    ORDER = Qt.ItemDataRole.UserRole + 1
 
     def __lt__(self, other) -> bool:
         col = self.treeWidget().sortColumn() if self.treeWidget() else 0
+        if col == 0:
+            a, b = self.data(0, self.ORDER), other.data(0, self.ORDER)
+            if a is not None and b is not None:
+                return a < b
         if col in (1, 3):
             a = self.data(col, Qt.ItemDataRole.UserRole)
             b = other.data(col, Qt.ItemDataRole.UserRole)
@@ -166,6 +197,7 @@ class ProblemsPanel(QWidget):
         lay.addWidget(self.tree, 1)
         self.problems: list[Problem] = []
         self.groups: list[list[int]] = []
+        self.cursor: int | None = None  # index into the triage order of F8 / Shift+F8
 
     def _row(self, p: Problem, idx: int, count: int = 1, members: list[Problem] | None = None):
         members = members or [p]
@@ -200,16 +232,20 @@ class ProblemsPanel(QWidget):
         self.kind.blockSignals(False)
         self.tree.setSortingEnabled(False)
         self.tree.clear()
-        self.groups = group_problems(self.problems)
-        for ix in self.groups:
+        self.cursor = None
+        self.groups = triage_order(self.problems, group_problems(self.problems))
+        for g, ix in enumerate(self.groups):
             members = [self.problems[i] for i in ix]
             top = self._row(members[0], ix[0], len(ix), members)
+            top.setData(0, _Item.ORDER, g)
             if len(ix) > 1:
-                for i in ix:
-                    top.addChild(self._row(self.problems[i], i))
+                for j, i in enumerate(ix):
+                    ch = self._row(self.problems[i], i)
+                    ch.setData(0, _Item.ORDER, j)
+                    top.addChild(ch)
             self.tree.addTopLevelItem(top)
         self.tree.setSortingEnabled(True)
-        self.tree.sortByColumn(3, Qt.SortOrder.AscendingOrder)
+        self.tree.sortByColumn(0, Qt.SortOrder.AscendingOrder)
         for c in range(5):
             self.tree.resizeColumnToContents(c)
         self._filter()
@@ -240,6 +276,42 @@ class ProblemsPanel(QWidget):
         rows = sum(not self.tree.topLevelItem(i).isHidden() for i in range(self.tree.topLevelItemCount()))
         self.count.setText(f"{shown} of {len(self.problems)} shown in {rows} rows" if self.problems
                            else "No problems reported (run the stages to find some).")
+
+    def _visible_items(self) -> list[QTreeWidgetItem]:
+        """The single findings' rows the filter shows, in the list's (triage) order."""
+        out = []
+        for i in range(self.tree.topLevelItemCount()):
+            it = self.tree.topLevelItem(i)
+            if it.isHidden():
+                continue
+            if it.childCount() == 0:
+                out.append(it)
+            for j in range(it.childCount()):
+                if not it.child(j).isHidden():
+                    out.append(it.child(j))
+        return out
+
+    def step(self, delta: int) -> Problem | None:
+        """Next (`delta` > 0) or previous finding in the list's order (F8 / Shift+F8),
+        wrapping round: selects its row, opens its group, and asks the window to go there."""
+        items = self._visible_items()
+        if not items:
+            return None
+        cur = self.tree.currentItem()
+        pos = next((k for k, it in enumerate(items) if it is cur), None)
+        if pos is None:
+            pos = -1 if delta > 0 else 0
+        pos = (pos + (1 if delta > 0 else -1)) % len(items)
+        it = items[pos]
+        if it.parent() is not None:
+            it.parent().setExpanded(True)
+        self.tree.setCurrentItem(it)
+        self.tree.scrollToItem(it)
+        self.cursor = pos
+        p = self.problems[it.data(0, Qt.ItemDataRole.UserRole)]
+        self.count.setText(f"problem {pos + 1} of {len(items)} (F8 next, Shift+F8 previous)")
+        self.problemActivated.emit(p)
+        return p
 
     def visible_problems(self) -> list[Problem]:
         """The findings shown (inside their groups), in the list's order."""

@@ -62,7 +62,9 @@ def set_camera(plotter, preset: str, focus: np.ndarray | None = None,
     f = np.asarray(focus, dtype=float)
     directions = {"top": ((0.0, -0.08, 1.0), (0.0, 1.0, 0.0)),
                   "side": ((1.0, -0.35, 0.45), (0.0, 0.0, 1.0)),
-                  "player": ((0.0, -0.62, 0.78), (0.0, 0.0, 1.0))}
+                  "player": ((0.0, -0.62, 0.78), (0.0, 0.0, 1.0)),
+                  # the close-up: low, from the bench, at the height of the key tops
+                  "close": ((0.0, -0.86, 0.50), (0.0, 0.0, 1.0))}
     d, up = directions.get(preset, directions["player"])
     d = np.asarray(d) / np.linalg.norm(d)
     if preset == "side":  # from the end of the keyboard the depth is what spreads across
@@ -73,7 +75,7 @@ def set_camera(plotter, preset: str, focus: np.ndarray | None = None,
     dist = 1.15 * max(sw / (0.536 * aspect), sh / 0.536)
     pos = f + d * dist
     plotter.camera_position = [tuple(pos), tuple(f), up]
-    plotter.camera.clipping_range = (1.0, 20.0 * max(sw, sh))
+    plotter.camera.clipping_range = (1.0, 20.0 * max(sw, sh, dist))
 
 
 def polylines(pieces: list[np.ndarray], colours: list[tuple] | None = None) -> pv.PolyData:

@@ -66,9 +66,10 @@ def _grab(widget, plotters=()):
 
 
 def write_pngs(win, out: Path) -> list[Path]:
+    """`window.png` and one PNG per view the current workspace shows."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    plotters = (win.trajectories.plotter, win.playback.plotter)
+    plotters = tuple(v.plotter for v in (win.trajectories, win.playback) if v.isVisible())
     shots = {
         "window.png": (win, plotters),
         "spectrogram.png": (win.spectrogram, ()),
@@ -76,6 +77,7 @@ def write_pngs(win, out: Path) -> list[Path]:
         "playback.png": (win.playback, (win.playback.plotter,)),
         "score.png": (win.score_view, ()),
     }
+    shots = {k: v for k, v in shots.items() if k == "window.png" or v[0].isVisible()}
     for pl in plotters:  # stills get anti-aliasing; interactive rendering goes without
         pl.enable_anti_aliasing("fxaa")
     written = []
@@ -92,9 +94,9 @@ def write_pngs(win, out: Path) -> list[Path]:
     return written
 
 
-def interesting_time(win) -> float:
+def interesting_time(win, near_gap: bool = True) -> float:
     """Where a snapshot shows most: a few seconds into the music, where the capture
-    has data and, if any, near the first gap."""
+    has data and, if any (and `near_gap`), near the first gap."""
     d = win.data
     t = 0.0
     if d.onsets is not None and np.isfinite(d.onsets.times_s).any():
@@ -104,7 +106,7 @@ def interesting_time(win) -> float:
         nt = d.score.nominal_times()
         t = float(nt[min(len(nt) - 1, len(nt) // 6)])
     cap = win.trajectories.capture
-    if cap is not None and not cap.is_raw:
+    if near_gap and cap is not None and not cap.is_raw:
         gaps = cap.gaps()
         if gaps:
             _m, s, e = min(gaps, key=lambda g: g[1])
@@ -112,11 +114,19 @@ def interesting_time(win) -> float:
     return min(t, win.timeline.model.duration)
 
 
-def snapshot(session: str, out: str, time_s: float | None = None, size=(1600, 1000)) -> int:
+def snapshot(session: str, out: str, time_s: float | None = None, size=(1600, 1000),
+             workspace: str | None = None) -> int:
+    """Open the session in the real window (in `workspace`, else the overview), let every
+    load finish, and write the PNGs; prints each file and the main view's share."""
     from ..session import Session
+    from .workspaces import workspace as find_workspace
 
     root = Path(session)
     Session(root)  # bad session -> InputError -> one line, exit status 2 (before any window)
+    try:
+        ws = find_workspace(workspace or "overview")
+    except ValueError as exc:
+        raise InputError(None, str(exc)) from None
     display = ensure_display()
     from PyQt6.QtWidgets import QApplication
 
@@ -124,12 +134,14 @@ def snapshot(session: str, out: str, time_s: float | None = None, size=(1600, 10
 
     app = QApplication.instance() or QApplication(sys.argv[:1])
     _style(app)
-    win = MainWindow(root, dialogs=False)
+    win = MainWindow(root, dialogs=False, workspace=ws.name)
     win.resize(*size)
     win.show()
     app.processEvents()
     win.settle(120.0)
-    t = interesting_time(win) if time_s is None else float(time_s)
+    win.set_workspace(ws.name)  # the shares once the window has its size
+    t = interesting_time(win, near_gap=ws.name in ("labelling", "overview")) if time_s is None \
+        else float(time_s)
     win.timeline.set_time(t)
     if win.selected_event is None and win.data.onsets is not None and len(win.data.onsets):
         i = int(np.argmin(np.abs(np.nan_to_num(win.data.onsets.times_s, nan=1e9) - t)))
@@ -139,9 +151,19 @@ def snapshot(session: str, out: str, time_s: float | None = None, size=(1600, 10
     win.settle(60.0)
     for _ in range(5):
         app.processEvents()
+    if ws.name == "labelling" and win.trajectories.capture is not None:
+        worst = win.problems.step(1)  # the worst finding, as F8 shows it
+        if worst is not None and worst.time_s is None and worst.frame is None:
+            win.timeline.set_time(t)
+    win.settle(60.0)
+    for _ in range(5):
+        app.processEvents()
     written = write_pngs(win, Path(out))
     for p in written:
         print(p)
+    share = win.main_view_share()
+    print(f"{ws.name}: the main view ({ws.main}) takes {share * 100:.0f}% of the "
+          f"{win.width()}×{win.height()} window")
     for m in win.errors:
         print(f"note: {m}", file=sys.stderr)
     win.close()

@@ -7,6 +7,7 @@ from PyQt6.QtCore import Qt
 from PyQt6.QtWidgets import (QComboBox, QHBoxLayout, QLabel, QPushButton, QSlider,
                              QVBoxLayout, QWidget)
 
+from .audio import SLOW_MODES
 from .gap_strip import GapStrip
 from .qt_timeline import TimelineAdapter
 
@@ -49,6 +50,13 @@ class Transport(QWidget):
         self.speed.setToolTip("Playback speed")
         self.speed.currentIndexChanged.connect(lambda _i: self.tl.model.set_speed(self.speed.currentData()))
         row.addWidget(self.speed)
+        self.slow_audio = QComboBox()
+        for m in SLOW_MODES:
+            self.slow_audio.addItem(f"audio: {m}", m)
+        self.slow_audio.setToolTip("What the audio does at a speed other than 1×: keep its pitch "
+                                   "(grain overlap-add), go silent, or play as a tape (pitch follows)")
+        self.slow_audio.currentIndexChanged.connect(self._slow_mode)
+        row.addWidget(self.slow_audio)
         self.time = QLabel(fmt_time(0.0))
         self.time.setMinimumWidth(150)
         self.time.setStyleSheet("font-family: monospace;")
@@ -71,12 +79,25 @@ class Transport(QWidget):
         gap_row.addWidget(self.gap_label)
         gap_row.addWidget(self.gaps, 1)
         outer.addLayout(gap_row)
+        self.gap_row = gap_row
         self.tl.timeChanged.connect(self._time_changed)
         self.tl.playingChanged.connect(lambda p: self.play.setText("❚❚ Pause" if p else "▶ Play"))
         self.tl.durationChanged.connect(self._duration_changed)
         self.tl.speedChanged.connect(self._speed_changed)
         self._guard = False
         self._duration_changed(self.tl.model.duration)
+
+    def _slow_mode(self, _i: int) -> None:
+        clock = self.tl.clock
+        if clock is not None and hasattr(clock, "slow_mode"):
+            clock.slow_mode = self.slow_audio.currentData()
+            if self.tl.model.playing and self.tl.source == "audio":
+                clock.start(self.tl.model.time, self.tl.model.speed)
+
+    def set_gaps_visible(self, on: bool) -> None:
+        """Show or hide the gap strip (the Labelling workspace's; others give the room away)."""
+        self.gap_label.setVisible(on)
+        self.gaps.setVisible(on)
 
     def _duration_changed(self, d: float) -> None:
         self._guard = True

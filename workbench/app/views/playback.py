@@ -12,7 +12,7 @@ from PyQt6.QtWidgets import QSizePolicy, QCheckBox, QHBoxLayout, QLabel, QPushBu
 from ...model import Capture, Motion
 from ...model.keyboard import KEY_DIP_MM, LOWEST_MIDI, standard_keyboard
 from ..colors import marker_rgb
-from ..compute import RollNote
+from ..compute import GRADE_RGB, KeyMark, RollNote, follow_track
 from ..layers import Layer
 from ..scene import (BACKGROUND, BLACK_RGB, DOWN_BLACK_RGB, DOWN_WHITE_RGB, WHITE_RGB,
                      key_mesh, keyboard_frame_mesh, points, set_camera)
@@ -34,10 +34,11 @@ class PlaybackView(QWidget):
         self.show_synced.setToolTip("Lay the synced capture's markers over the bone model")
         self.show_synced.toggled.connect(lambda _v: self.update_frame())
         bar.addWidget(self.show_synced)
-        for name in ("player", "top", "side"):
+        for name in ("close", "player", "top", "side"):
             b = QPushButton(name)
-            b.setFixedWidth(46)
-            b.setToolTip(f"Camera: {name} view")
+            b.setFixedWidth(50)
+            b.setToolTip("Camera: close-up at key level, following the active hand" if name == "close"
+                         else f"Camera: {name} view")
             b.clicked.connect(lambda _c=False, n=name: self.camera(n))
             bar.addWidget(b)
         lay.addLayout(bar)
@@ -66,7 +67,17 @@ class PlaybackView(QWidget):
         self.l_markers = Layer(self.plotter, rgb=True, render_points_as_spheres=True, point_size=8)
         self.l_synced = Layer(self.plotter, rgb=True, render_points_as_spheres=True, point_size=8,
                               opacity=0.8)
+        # each keystroke's grade at the moment it happens: a sphere over the key, a line of text
+        self.l_marks = Layer(self.plotter, rgb=True, render_points_as_spheres=True, point_size=22)
         self.message = self.plotter.add_text("", position="upper_left", font_size=9, color="#bbbbbb")
+        self.mark_texts = [self.plotter.add_text("", position=(10, 10 + 22 * i), font_size=11,
+                                                 color=GRADE_RGB[g]) for i, g in
+                           enumerate(("green", "amber", "red"))]
+        self.marks: list[KeyMark] = []
+        self._mark_t = np.zeros(0)
+        self.close_up = False
+        self.track: np.ndarray | None = None
+        self.shown_marks: list[KeyMark] = []
         self.motion: Motion | None = None
         self.world: np.ndarray | None = None
         self.bone_pairs: np.ndarray = np.zeros((0, 2), dtype=int)
@@ -88,8 +99,11 @@ class PlaybackView(QWidget):
 
     # ------------------------------------------------------------------- data
     def set_data(self, motion: Motion | None, markers: Capture | None = None,
-                 synced: Capture | None = None, roll: list[RollNote] | None = None) -> None:
+                 synced: Capture | None = None, roll: list[RollNote] | None = None,
+                 marks: list[KeyMark] | None = None) -> None:
         self.motion = motion
+        self.marks = list(marks or [])
+        self._mark_t = np.array([m.time_s for m in self.marks])
         self._focus, self._span = None, None
         self.markers = markers
         self.synced = synced
@@ -109,6 +123,10 @@ class PlaybackView(QWidget):
             self.title.setText(f"<b>Playback</b> — bone model: {len(motion.skeleton.names)} joints, "
                                f"{motion.n_frames} frames @ {motion.rate:g} Hz")
             self.message.SetText(2, "")
+            self.track = follow_track(self.world, list(motion.skeleton.names), motion.rate,
+                                      self.marks, motion.keys_down)
+            if not np.isfinite(self.track).any():
+                self.track = None
             pts = self.world.reshape(-1, 3)
             pts = pts[np.isfinite(pts).all(axis=1)]
             if len(pts):
@@ -118,6 +136,7 @@ class PlaybackView(QWidget):
                               float(max(hi[1] - lo[1], hi[2] - lo[2], 200.0)) + 100.0)
         else:
             self.world = None
+            self.track = None
             self.bone_pairs = np.zeros((0, 2), dtype=int)
             self.title.setText("<b>Playback</b> — keys from the score" if self.roll
                                else "<b>Playback</b>")
@@ -128,12 +147,34 @@ class PlaybackView(QWidget):
                 xs = [self.keyboard[int(m)].centre_x for m in (p.min(), p.max())]
                 self._focus = np.array([0.5 * (xs[0] + xs[1]), 75.0, 0.0])
                 self._span = (float(max(xs[1] - xs[0] + 200.0, 600.0)), 200.0)
-        self.camera("player")
+        self.camera("close" if self.close_up else "player")
         self.update_frame()
 
+    CLOSE_SPAN_MM = (330.0, 190.0)
+
     def camera(self, preset: str) -> None:
-        set_camera(self.plotter, preset, self._focus, getattr(self, "_span", None))
+        """A camera preset; 'close' follows the active hand at key level as time moves
+        (with no animation it frames the keys the score plays, like 'player')."""
+        self.close_up = preset == "close"
+        if self.close_up and self.track is not None:
+            if self.synced is not None and self.show_synced.isEnabled():
+                self.show_synced.setChecked(True)  # the captured hands beside the solved ones
+            self._follow_hand()
+        else:
+            set_camera(self.plotter, "player" if preset == "close" else preset, self._focus,
+                       getattr(self, "_span", None))
         self._redraw()
+
+    def _follow_hand(self) -> None:
+        tr = self.track
+        f = min(max(int(round(self.time * self.motion.rate)), 0), len(tr) - 1)
+        p = tr[f]
+        if not np.isfinite(p).all():
+            ok = np.flatnonzero(np.isfinite(tr).all(axis=1))
+            p = tr[ok[np.argmin(np.abs(ok - f))]]
+        # look at the keys under the hand: the fingertips' height, not the wrist's
+        focus = np.array([p[0], min(max(p[1], 40.0), 150.0), 0.35 * max(p[2], 0.0)])
+        set_camera(self.plotter, "close", focus, self.CLOSE_SPAN_MM)
 
     # ------------------------------------------------------------------- time
     def set_time(self, t: float) -> None:
@@ -178,9 +219,46 @@ class PlaybackView(QWidget):
         else:
             self.l_bones.set(None)
             self.l_joints.set(None)
+        if self.close_up and self.track is not None:
+            self._follow_hand()
+        self._draw_marks()
         self.l_markers.set(self._capture_points(self.markers) if self.show_markers.isChecked() else None)
         self.l_synced.set(self._capture_points(self.synced) if self.show_synced.isChecked() else None)
         self._redraw()
+
+    MARK_BEFORE_S, MARK_AFTER_S = 0.02, 0.45
+
+    def _draw_marks(self) -> None:
+        """The keystrokes struck in the last moment (and just about to be): a sphere over
+        each key in its grade's colour and one line per keystroke, grouped by grade."""
+        if not len(self._mark_t):
+            self.shown_marks = []
+            self.l_marks.set(None)
+            for t in self.mark_texts:
+                t.SetInput("")
+            return
+        t = self.time
+        lo, hi = np.searchsorted(self._mark_t, [t - self.MARK_AFTER_S, t + self.MARK_BEFORE_S])
+        shown = self.marks[lo:hi]
+        self.shown_marks = shown
+        if shown:
+            kb = self.keyboard
+            pos = np.array([[kb[m.midi].centre_x, 0.5 * (kb[m.midi].y0 + kb[m.midi].y1) - 40.0,
+                             kb[m.midi].z1 + 14.0] for m in shown])
+            rgb = np.array([GRADE_RGB[m.grade] for m in shown])
+            self.l_marks.set(points(pos, rgb))
+        else:
+            self.l_marks.set(None)
+        lines = {g: [] for g in ("green", "amber", "red")}
+        for m in shown[-6:]:
+            lines[m.grade].append(m.label())
+        # the three grades' lines stacked from the bottom: red lowest, where the eye lands
+        y = 10
+        for actor, g in zip(self.mark_texts[::-1], ("red", "amber", "green")):
+            txt = "\n".join(lines[g])
+            actor.SetInput(txt)
+            actor.SetPosition(10, y)
+            y += 20 * len(lines[g])
 
     def _capture_points(self, c: Capture | None):
         if c is None or c.n_frames == 0:

@@ -87,7 +87,10 @@ class SpectrogramView(QWidget):
                                           hoverable=True, hoverSize=12, tip=self._tip)
         self.scatter.sigClicked.connect(self._clicked)
         self.skipped.sigClicked.connect(self._clicked)
-        for it in (self.truth_item, self.skipped, self.scatter):
+        # the onsets before a live parameter change, faint, beside the new ones
+        self.previous = pg.ScatterPlotItem(symbol="o", size=11, pen=pg.mkPen(255, 255, 255, 110, width=1.2),
+                                           brush=pg.mkBrush(0, 0, 0, 0))
+        for it in (self.truth_item, self.previous, self.skipped, self.scatter):
             self.plot.addItem(it)
         self.selected_line = pg.InfiniteLine(angle=90, movable=True,
                                              pen=pg.mkPen("#ffe14d", width=2),
@@ -159,18 +162,18 @@ class SpectrogramView(QWidget):
         if rec is None:
             self.placeholder.setText("no audio in this session")
             self.placeholder.setVisible(True)
-            self.title.setText("<b>Spectrogram</b> — no audio")
+            self._set_title("<b>Spectrogram</b> — no audio")
             return
         self.placeholder.setText("computing the spectrogram…")
         self.placeholder.setPos(min(rec.duration_s, 10) / 2, 64)
         self.placeholder.setVisible(True)
-        self.title.setText(f"<b>Spectrogram</b> — {rec.duration_s:.1f} s at {rec.rate} Hz (computing…)")
+        self._set_title(f"<b>Spectrogram</b> — {rec.duration_s:.1f} s at {rec.rate} Hz (computing…)")
         token = self._token
         samples, rate = rec.samples, rec.rate
         self._job = self.jobs.submit(
             "spectrogram", lambda progress: compute_spectrogram(samples, rate, progress=progress),
             on_done=lambda spec, tk=token: self._spectrogram_ready(spec, tk),
-            on_error=lambda msg: self.title.setText(f"<b>Spectrogram</b> — failed: {msg}"))
+            on_error=lambda msg: self._set_title(f"<b>Spectrogram</b> — failed: {msg}"))
         self.set_view_range(0.0, min(rec.duration_s, 10.0))
 
     def _spectrogram_ready(self, spec: Spectrogram, token: int) -> None:
@@ -182,7 +185,7 @@ class SpectrogramView(QWidget):
         x, y, w, h = spec.rect()
         self.image.setRect(x, y, w, h)
         self.placeholder.setVisible(False)
-        self.title.setText(f"<b>Spectrogram</b> — constant-Q, {spec.bins_per_semitone} bins/semitone, "
+        self._set_title(f"<b>Spectrogram</b> — constant-Q, {spec.bins_per_semitone} bins/semitone, "
                            f"hop {spec.hop_s * 1000:.1f} ms")
         self.plot.setLimits(xMax=x + w + 1)
 
@@ -224,6 +227,19 @@ class SpectrogramView(QWidget):
         self.skipped.setData(skipped)
         if self.selected is not None:
             self.select_event(self.selected, emit=False)
+
+    def set_previous_onsets(self, onsets: Onsets | None) -> None:
+        """Faint rings where the onsets were before the last live change (None clears)."""
+        spots = []
+        if onsets is not None:
+            for i in range(len(onsets)):
+                t = float(onsets.times_s[i])
+                if np.isfinite(t):
+                    spots.extend({"pos": (t, p)} for p in onsets.pitches[i])
+        self.previous.setData(spots)
+
+    def n_previous_spots(self) -> int:
+        return len(self.previous.data)
 
     def n_onset_spots(self) -> int:
         return len(self.scatter.data)
@@ -327,7 +343,29 @@ class SpectrogramView(QWidget):
 
     # -------------------------------------------------------------- keystrokes
     def _set_lane_visible(self, on: bool) -> None:
+        self._lane_wanted = on
         self.lane.setVisible(on)
+        if getattr(self, "lane_only", False):
+            self.setVisible(on)
+
+    def _set_title(self, text: str) -> None:
+        self._spec_title = text
+        if not getattr(self, "lane_only", False):
+            self.title.setText(text)
+
+    def set_lane_only(self, on: bool) -> None:
+        """Reduce the view to its keystroke lane (the Motion workspace) or show it whole.
+        Reduced, the view shows only while there are keystrokes to draw."""
+        self.lane_only = bool(on)
+        self.plot.setVisible(not on)
+        self.wplot.setVisible(not on)
+        self.show_truth.setVisible(not on)
+        self.title.setText("<b>Keystrokes</b> — before and after the sync, against the onsets"
+                           if on else getattr(self, "_spec_title", "<b>Spectrogram</b>"))
+        self.lane.setMaximumHeight(16777215 if on else 90)
+        self.lane.setLabel("bottom", "time", units="s") if on else self.lane.setLabel("bottom", None)
+        if on:
+            self.setVisible(getattr(self, "_lane_wanted", False))
 
     def set_keystrokes(self, keystrokes, onsets: Onsets | None, frame_s: float = 1 / 120) -> None:
         """Keystrokes against onsets: the capture-clock times (before the sync), the synced
