@@ -5,7 +5,7 @@ PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
-APT_PACKAGES := xvfb xauth libva-drm2 libva-x11-2 libxcb-icccm4 libxcb-image0 libxcb-keysyms1 libxcb-randr0 \
+APT_PACKAGES := xvfb xauth pulseaudio pulseaudio-utils libva-drm2 libva-x11-2 libxcb-icccm4 libxcb-image0 libxcb-keysyms1 libxcb-randr0 \
   libxcb-render-util0 libxcb-shape0 libxcb-xinerama0 libxcb-xkb1 libxkbcommon-x11-0 \
   libxcb-cursor0 libgl1 libegl1 libglx-mesa0 libosmesa6 libfontconfig1 libdbus-1-3 \
   fluidsynth fluid-soundfont-gm timgm6mb-soundfont

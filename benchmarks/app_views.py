@@ -15,7 +15,12 @@ Prints:
   sample session's labelled capture); the Problems list's rows for that session's
   findings, grouped against one row each; a finger edit (the fingering stage re-run
   with a pin) and a cost breakdown on the K.545 exposition; the audio feed's cost per
-  buffer and the gap strip through the capture ↔ audio clock map.
+  buffer and the gap strip through the capture ↔ audio clock map;
+* workspaces: the time from `pianocg open` (a new process, as a user starts it) to the
+  window's first painted frame and to the session shown, cold and warm; frames per
+  second of the whole window playing on the Motion workspace (every view following the
+  timeline, the playback close-up large), and the share of the window each workspace's
+  main view takes.
 
 Runs under a virtual display when there is none (pyvirtualdisplay + Xvfb).
 Run: .venv/bin/python benchmarks/app_views.py
@@ -225,6 +230,7 @@ def main() -> int:
                   f"median {np.median(ts) * 1000:.0f} ms (max {max(ts) * 1000:.0f} ms), "
                   f"{full / np.median(ts):.1f}× faster, prepared {cache.prepares}×")
     second_pass()
+    workspaces_pass()
     sys.stdout.flush()
     if display is not None:
         display.stop()
@@ -360,6 +366,90 @@ def second_pass() -> None:
                 gap_image(cap, 1400, 34.0, fn)
             print(f"gap strip, {cap.n_markers} markers × 1400 columns, {label:22s}: "
                   f"{(time.perf_counter() - t0) / 10 * 1000:.1f} ms")
+
+
+def startup_times(root: Path, runs: int = 3) -> list[tuple[float, float]]:
+    """(first frame, session shown) in seconds from launching `pianocg open ROOT`, per run
+    (the first is cold for this session's files; the others warm)."""
+    import subprocess
+
+    exe = Path(sys.executable).parent / "pianocg"
+    out = []
+    with tempfile.TemporaryDirectory() as cfg:
+        env = dict(os.environ, PIANOCG_REPORT_FIRST_PAINT="exit", QT_QPA_PLATFORM="xcb",
+                   XDG_CONFIG_HOME=cfg)  # the settings of these runs stay out of the user's
+        for _ in range(runs):
+            t0 = time.perf_counter()
+            p = subprocess.Popen([str(exe), "open", str(root)], env=env, stdout=subprocess.PIPE,
+                                 stderr=subprocess.DEVNULL, text=True)
+            seen = {}
+            for line in p.stdout:
+                key = line.split()[0] if line.strip() else ""
+                if key in ("first-frame", "session-shown"):
+                    seen[key] = time.perf_counter() - t0
+                if key == "session-shown":
+                    break
+            p.wait(60)
+            out.append((seen.get("first-frame", float("nan")), seen.get("session-shown", float("nan"))))
+    return out
+
+
+def workspaces_pass() -> None:
+    from PyQt6.QtWidgets import QApplication
+    from test_app_support import make_motion, make_session
+
+    from workbench.app.main import MainWindow
+    from workbench.app.workspaces import WORKSPACES
+    from workbench.io.bvh import write_bvh
+
+    app = QApplication.instance()
+    with tempfile.TemporaryDirectory() as tmp:
+        root = make_session(Path(tmp) / "s", labelled=True)
+        write_bvh(root / "out" / "animation.bvh", make_motion(seconds=20.0, rate=120.0))
+        runs = startup_times(root)
+        cold, warm = runs[0], runs[1:]
+        wf = float(np.median([r[0] for r in warm]))
+        ws_ = float(np.median([r[1] for r in warm]))
+        print(f"pianocg open → first painted frame: cold {cold[0]:.2f} s, warm {wf:.2f} s "
+              f"(median of {len(warm)}); session shown: cold {cold[1]:.2f} s, warm {ws_:.2f} s")
+        win = MainWindow(root, dialogs=False, workspace="motion")
+        win.resize(1600, 1000)
+        win.show()
+        win.settle(120)
+        win.set_workspace("motion")
+        for _ in range(5):
+            app.processEvents()
+        shares = {}
+        for w in WORKSPACES:
+            win.set_workspace(w.name)
+            for _ in range(3):
+                app.processEvents()
+            shares[w.name] = win.main_view_share()
+        win.set_workspace("motion")
+        for _ in range(3):
+            app.processEvents()
+        pb = win.playback
+        renders = [0]
+        tag = pb.plotter.ren_win.AddObserver("EndEvent", lambda *_a: renders.__setitem__(0, renders[0] + 1))
+        times = 2.0 + np.arange(240) / 60.0
+        for t in times[:20]:
+            win.timeline.set_time(float(t))
+            app.processEvents()
+        renders[0] = 0
+        t0 = time.perf_counter()
+        for t in times[20:]:
+            win.timeline.set_time(float(t))
+            app.processEvents()
+        dt = time.perf_counter() - t0
+        pb.plotter.ren_win.RemoveObserver(tag)
+        n = len(times) - 20
+        print(f"Motion workspace playing (1600×1000 window, close-up {pb.plotter.window_size[0]}×"
+              f"{pb.plotter.window_size[1]} px): {n / dt:.1f} fps, {renders[0] / n:.1f} playback renders/frame")
+        print("main view's share of the window: " + ", ".join(
+            f"{w.name} ({w.main}) {shares[w.name] * 100:.0f}%" for w in WORKSPACES))
+        win.close()
+        win.deleteLater()
+        app.processEvents()
 
 
 if __name__ == "__main__":

@@ -10,6 +10,26 @@ os.environ.setdefault("QT_QPA_PLATFORM", "xcb")
 os.environ.setdefault("PYVISTA_OFF_SCREEN", "false")
 
 
+_NULL_SINK = None
+
+
+def pytest_configure(config):
+    """With no sound server (CI, Xvfb), a private PulseAudio with a null sink, so
+    QtMultimedia really plays and the audio clock is tested as on a desktop."""
+    global _NULL_SINK
+    try:
+        from workbench.app.null_sink import start_null_sink
+
+        _NULL_SINK = start_null_sink()
+    except Exception:  # no PulseAudio: the audio tests then check the timer fallback
+        _NULL_SINK = None
+
+
+def pytest_unconfigure(config):
+    if _NULL_SINK is not None:
+        _NULL_SINK.stop()
+
+
 @pytest.fixture
 def tmp_session(tmp_path):
     """An empty session folder with a session.toml and nothing else."""

@@ -104,7 +104,7 @@ def test_every_view_shows_content(qtbot, tmp_path, shared):
     win.timeline.set_time(215 / 120)
     assert win.trajectories.counts()["filled_points"] > 0
     assert win.trajectories.counts()["filled_paths"] > 0
-    assert len(win.playback.key_actors) == 88
+    assert win.playback.counts()["keys"] == 88
     t0 = win.score_view.times[0]
     win.timeline.set_time(t0 + 0.05)
     assert {60, 36, 40, 43} <= set(win.playback.pressed_keys())

@@ -4,8 +4,8 @@
 keeps the device buffer full with the samples from the play position on, resampled on
 the fly for the playback speed. At 1× it is `render_chunk` (linear interpolation); slowed
 down (¼×, ½× for a close look) the audio keeps its pitch by default (`render_stretch`, a
-grain overlap-add), or is muted, or plays as a tape would (`slow_mode`). The time it reports is the play position plus what the device
-has processed (`processedUSecs`), so the views follow what is heard, not a wall clock
+WSOLA grain overlap-add), or is muted, or plays as a tape would (`slow_mode`). The
+time it reports is the play position plus what the device has processed (`processedUSecs`), so the views follow what is heard, not a wall clock
 that drifts from it. Past the recording's end it plays silence so the clock keeps going
 to the end of the timeline (a capture may be longer than the audio).
 
@@ -43,25 +43,67 @@ def render_chunk(samples: np.ndarray, rate_in: float, pos: float, speed: float, 
 
 
 GRAIN_OUT = 1024  # output samples between grains of the pitch-keeping stretch (~21 ms at 48 kHz)
+SEEK_S = 0.008  # how far a grain may move from its nominal place to match the one before
+
+
+def grain_starts(samples: np.ndarray, rate_in: float, src0: float, speed: float, upto: int,
+                 rate_out: float, hop: int = GRAIN_OUT, cache: list | None = None) -> list[float]:
+    """Input positions of grains 0 … `upto` of the pitch-keeping stretch (WSOLA).
+
+    Grain g nominally starts at src0 + g·hop·speed·(rate_in/rate_out); it moves by up to
+    `SEEK_S` to where the input looks most like the natural continuation of grain g−1
+    (the cross-correlation peak), so overlapping grains add in phase instead of beating.
+    Deterministic: each start depends only on the recording, src0 and speed, so a chunk
+    computed later gives the samples an earlier chunk would have. `cache` (a list) keeps
+    the starts found so far between calls."""
+    r = float(rate_in) / float(rate_out)
+    a = cache if cache is not None else []
+    if not a:
+        a.append(float(src0))
+    n = len(samples)
+    seg = max(int(hop * r), 16)
+    tol = max(int(SEEK_S * rate_in), 1)
+    while len(a) <= upto:
+        g = len(a)
+        nominal = src0 + g * hop * speed * r
+        nat = int(round(a[g - 1] + hop * r))
+        lo = int(round(nominal)) - tol
+        if nat < 0 or nat + seg > n or lo < 0 or lo + 2 * tol + seg > n:
+            a.append(float(nominal))
+            continue
+        tmpl = samples[nat:nat + seg]
+        region = samples[lo:lo + 2 * tol + seg]
+        if not np.any(tmpl):
+            a.append(float(nominal))
+            continue
+        c = np.correlate(region, tmpl, mode="valid")
+        a.append(float(lo + int(np.argmax(c))))
+    return a
 
 
 def render_stretch(samples: np.ndarray, rate_in: float, src0: float, speed: float, k0: int,
-                   n_out: int, rate_out: float, hop: int = GRAIN_OUT) -> np.ndarray:
+                   n_out: int, rate_out: float, hop: int = GRAIN_OUT,
+                   cache: list | None = None) -> np.ndarray:
     """Output samples k0 … k0+n_out−1 of the recording from input sample `src0` on,
     slowed (or sped) to `speed` with its pitch kept: overlap-add of Hann grains two hops
-    long, grain g read at the original rate from input position src0 + g·hop·speed·(rate_in
-    / rate_out). Each output sample depends only on its index, so consecutive chunks join
-    without a seam and a seek simply restarts at k0 = 0."""
+    long (two overlapping sum to 1), grain g read at the original rate from its start
+    (`grain_starts`: WSOLA, aligned on the waveform). Each output sample depends only on
+    its index, so consecutive chunks join without a seam and a seek simply restarts at
+    k0 = 0 (with a fresh `cache`)."""
     k = k0 + np.arange(n_out, dtype=np.int64)
     r = float(rate_in) / float(rate_out)
     n = len(samples)
     out = np.zeros(n_out, dtype=np.float32)
+    if n_out <= 0:
+        return out
+    starts = np.asarray(grain_starts(samples, rate_in, src0, speed, int(k[-1] // hop), rate_out,
+                                     hop, cache))
     g1 = k // hop
     for g in (g1, g1 - 1):
         off = k - g * hop  # 0 … 2·hop−1 within the grain
         w = 0.5 - 0.5 * np.cos(np.pi * off / hop)  # periodic Hann: two overlapping sum to 1
         w[g < 0] = 0.0
-        x = src0 + g * hop * speed * r + off * r
+        x = starts[np.maximum(g, 0)] + off * r
         ok = (x >= 0) & (x <= n - 1) & (w > 0)
         if ok.any() and n:
             i0 = np.floor(x[ok]).astype(np.int64)
@@ -96,7 +138,7 @@ class AudioClock(QObject):
 
     name = "audio"
     FEED_MS = 15
-    BUFFER_S = 0.12
+    BUFFER_S = 0.25  # a busy GUI thread (a slow software-GL frame) must not starve the device
 
     def __init__(self, parent=None) -> None:
         super().__init__(parent)
@@ -116,6 +158,7 @@ class AudioClock(QObject):
         self.device = ""
         self.slow_mode = SLOW_MODES[0]  # at a speed other than 1×
         self._k = 0  # output samples written since the start (the stretch's index)
+        self._grains: list = []  # the stretch's grain starts since the start
         self._timer = QTimer(self)
         self._timer.setInterval(self.FEED_MS)
         self._timer.timeout.connect(self._feed)
@@ -170,6 +213,7 @@ class AudioClock(QObject):
             self._t0, self._speed = float(t0), float(speed)
             self._pos = self._t0 * self.recording.rate
             self._k = 0
+            self._grains = []
             self._io = self.sink.start()
             if self._io is None:
                 self.reason = f"{self.device}: the device did not start"
@@ -210,7 +254,7 @@ class AudioClock(QObject):
             y = np.zeros(int(free), dtype=np.float32)
         else:
             y = render_stretch(self._samples, self.recording.rate, self._t0 * self.recording.rate,
-                               self._speed, self._k, int(free), self._rate_out)
+                               self._speed, self._k, int(free), self._rate_out, cache=self._grains)
         self._k += int(free)
         pcm = (np.clip(y, -1.0, 1.0) * 32767).astype("<i2")
         if self._channels > 1:

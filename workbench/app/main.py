@@ -15,13 +15,12 @@ from __future__ import annotations
 import os
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
-from typing import Any
 
 from PyQt6.QtCore import Qt, QTimer
 from PyQt6.QtGui import QAction, QKeySequence, QShortcut
-from PyQt6.QtGui import QActionGroup
 from PyQt6.QtWidgets import (QApplication, QDockWidget, QFileDialog, QLabel, QMainWindow,
                              QMessageBox, QProgressBar, QPushButton, QSplitter, QTabWidget,
                              QWidget)
@@ -1089,8 +1088,16 @@ def run_app(session: str | None = None) -> int:
     path = Path(session) if session else bundled_sample_session()
     app = QApplication.instance() or QApplication(sys.argv[:1])
     app.setApplicationName(APP_NAME)
+    app.setOrganizationName("PianoCG")
     _style(app)
-    win = MainWindow(path)
+    from PyQt6.QtCore import QSettings
+
+    # the last workspace and every workspace's layout, across runs
+    win = MainWindow(path, settings=QSettings("PianoCG", "Workbench"))
+    if os.environ.get("PIANOCG_REPORT_FIRST_PAINT"):
+        from .startup import report_first_paint
+
+        report_first_paint(win)
     win.show()
     return int(app.exec())
 

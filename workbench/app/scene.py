@@ -29,6 +29,46 @@ def keyboard_meshes(keyboard: Keyboard | None = None) -> tuple[pv.PolyData, pv.P
     return whites, blacks
 
 
+class KeyboardMesh:
+    """All 88 keys in one mesh (one actor: a render costs about half what 88 actors do
+    under software GL), with each key's points and cells known so a key can go down and
+    change colour in place (`set_keys`)."""
+
+    def __init__(self, keyboard: Keyboard, colour_of, gap_mm: float = 0.7) -> None:
+        pts, faces, self.point_slices, self.cell_slices = [], [], [], []
+        n_pts = n_cells = 0
+        for k in keyboard:
+            box = key_mesh(k, gap_mm).triangulate()
+            f = box.faces.reshape(-1, 4).copy()
+            f[:, 1:] += n_pts
+            pts.append(box.points)
+            faces.append(f)
+            self.point_slices.append(slice(n_pts, n_pts + box.n_points))
+            self.cell_slices.append(slice(n_cells, n_cells + len(f)))
+            n_pts += box.n_points
+            n_cells += len(f)
+        self.base = np.concatenate(pts).astype(float)
+        self.mesh = pv.PolyData(self.base.copy(), np.concatenate(faces).ravel())
+        self.colour_of = colour_of  # (key, pressed) -> rgb in 0..1
+        rgb = np.zeros((n_cells, 3), dtype=np.uint8)
+        for k, cs in zip(keyboard, self.cell_slices):
+            rgb[cs] = (np.asarray(colour_of(k, False)) * 255).astype(np.uint8)
+        self.mesh.cell_data["rgb"] = rgb
+        self.keys = list(keyboard)
+
+    def set_keys(self, indices, down_mm: np.ndarray) -> None:
+        """Keys `indices` pressed `down_mm[i]` millimetres (coloured as pressed past 0.5)."""
+        pts = self.mesh.points
+        rgb = self.mesh.cell_data["rgb"]
+        for i in indices:
+            ps, cs = self.point_slices[i], self.cell_slices[i]
+            pts[ps, 2] = self.base[ps, 2] - float(down_mm[i])
+            rgb[cs] = (np.asarray(self.colour_of(self.keys[i], down_mm[i] > 0.5)) * 255).astype(np.uint8)
+        self.mesh.points = pts
+        self.mesh.cell_data["rgb"] = rgb
+        self.mesh.Modified()
+
+
 def key_separators(keyboard: Keyboard | None = None) -> pv.PolyData:
     """Lines between neighbouring white keys on their top surface (unlit views need them
     to tell the keys apart)."""

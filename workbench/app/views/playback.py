@@ -15,7 +15,14 @@ from ..colors import marker_rgb
 from ..compute import GRADE_RGB, KeyMark, RollNote, follow_track
 from ..layers import Layer
 from ..scene import (BACKGROUND, BLACK_RGB, DOWN_BLACK_RGB, DOWN_WHITE_RGB, WHITE_RGB,
-                     key_mesh, keyboard_frame_mesh, points, set_camera)
+                     KeyboardMesh, keyboard_frame_mesh, points, set_camera)
+
+
+def key_colour(key, pressed: bool) -> tuple[float, float, float]:
+    """A key's colour, pressed or not."""
+    if pressed:
+        return DOWN_BLACK_RGB if key.black else DOWN_WHITE_RGB
+    return BLACK_RGB if key.black else WHITE_RGB
 from .header import view_header
 
 
@@ -53,12 +60,10 @@ class PlaybackView(QWidget):
         lay.addWidget(self.plotter.interactor, 1)
         kb = standard_keyboard()
         self.keyboard = kb
-        self.key_actors = []
-        for k in kb:
-            a = self.plotter.add_mesh(key_mesh(k), color=BLACK_RGB if k.black else WHITE_RGB,
-                                      smooth_shading=False, reset_camera=False, ambient=0.25,
-                                      specular=0.3 if k.black else 0.1)
-            self.key_actors.append(a)
+        self.keys_mesh = KeyboardMesh(kb, key_colour)
+        self.keys_actor = self.plotter.add_mesh(self.keys_mesh.mesh, scalars="rgb", rgb=True,
+                                                smooth_shading=False, reset_camera=False,
+                                                ambient=0.25, specular=0.15, show_scalar_bar=False)
         self.plotter.add_mesh(keyboard_frame_mesh(), color=(0.22, 0.16, 0.12), reset_camera=False)
         self.l_bones = Layer(self.plotter, color=(0.86, 0.74, 0.62), line_width=9,
                              render_lines_as_tubes=True)
@@ -196,14 +201,8 @@ class PlaybackView(QWidget):
     def update_frame(self) -> None:
         down = self._keys_down()
         changed = np.flatnonzero(np.abs(down - self._shown_down) > 1e-3)
-        for i in changed:
-            a = self.key_actors[i]
-            k = self.keyboard.keys[i]
-            a.SetPosition(0.0, 0.0, -float(down[i]))
-            pressed = down[i] > 0.5
-            colour = (DOWN_BLACK_RGB if k.black else DOWN_WHITE_RGB) if pressed else (
-                BLACK_RGB if k.black else WHITE_RGB)
-            a.GetProperty().SetColor(colour)
+        if len(changed):
+            self.keys_mesh.set_keys(changed, down)
         self._shown_down = down
         self.down = down
         if self.world is not None and self.motion is not None and len(self.world):
@@ -274,6 +273,6 @@ class PlaybackView(QWidget):
         return [LOWEST_MIDI + int(i) for i in np.flatnonzero(self.down > 0.5)]
 
     def counts(self) -> dict[str, int]:
-        return {"keys": len(self.key_actors), "bones": self.l_bones.n_points,
+        return {"keys": len(self.keys_mesh.keys), "bones": self.l_bones.n_points,
                 "joints": self.l_joints.n_points, "markers": self.l_markers.n_points,
                 "pressed": len(self.pressed_keys())}

@@ -1,0 +1,69 @@
+"""How long `pianocg open` takes to show something, for `benchmarks/app_views.py`.
+
+With `PIANOCG_REPORT_FIRST_PAINT` set, `run_app` calls `report_first_paint`: the window
+prints one line when it paints its first frame (`first-frame`) and one when the session's
+data has loaded and its main view has painted with it (`session-shown`), each with the
+seconds since the process started; with the variable set to `exit` it then quits. The
+benchmark reads the lines as they come, so the figures include the interpreter's start,
+the imports and the window's construction — what a user waits for.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+
+from PyQt6.QtCore import QEvent, QObject, QTimer
+from PyQt6.QtWidgets import QApplication
+
+
+def process_age_s() -> float:
+    """Seconds since this process started (from /proc; the monotonic clock elsewhere)."""
+    try:
+        import psutil
+
+        return time.time() - psutil.Process(os.getpid()).create_time()
+    except Exception:
+        return time.perf_counter()
+
+
+class _FirstPaint(QObject):
+    def __init__(self, win, quit_after: bool) -> None:
+        super().__init__(win)
+        self.win, self.quit_after = win, quit_after
+        self.first = False
+        self.poll = QTimer(self)
+        self.poll.setInterval(10)
+        self.poll.timeout.connect(self._check_loaded)
+
+    def eventFilter(self, obj, ev) -> bool:
+        if ev.type() == QEvent.Type.Paint and not self.first:
+            self.first = True
+            print(f"first-frame {process_age_s():.3f}", flush=True)
+            self.poll.start()
+        return False
+
+    def _check_loaded(self) -> None:
+        w = self.win
+        if w.jobs.jobs or w.session is None or w.data is None:
+            return
+        self.poll.stop()
+        view = w.main_view()
+        view.repaint()
+        for pl in (getattr(view, "plotter", None),):
+            if pl is not None:
+                pl.render()
+        QApplication.processEvents()
+        print(f"session-shown {process_age_s():.3f} workspace={w.workspaces.current.name}", flush=True)
+        sys.stdout.flush()
+        if self.quit_after:
+            QTimer.singleShot(0, w.close)
+            QTimer.singleShot(50, QApplication.instance().quit)
+
+
+def report_first_paint(win) -> None:
+    """Print when `win` first paints and when its session shows (see the module docstring)."""
+    f = _FirstPaint(win, os.environ.get("PIANOCG_REPORT_FIRST_PAINT", "") == "exit")
+    win.installEventFilter(f)
+    win._first_paint_reporter = f
