@@ -23,7 +23,7 @@ Prints:
   main view takes.
 
 Runs under a virtual display when there is none (pyvirtualdisplay + Xvfb).
-Run: .venv/bin/python benchmarks/app_views.py
+Run: .venv/bin/python benchmarks/app_views.py [--workspaces]  (only the last part)
 """
 
 from __future__ import annotations
@@ -108,6 +108,7 @@ def fps(view, times, frames: int) -> tuple[float, float]:
 
 
 def main() -> int:
+    only_workspaces = "--workspaces" in sys.argv[1:]  # just the workspaces' figures
     display = None
     if not os.environ.get("DISPLAY"):
         from pyvirtualdisplay import Display
@@ -128,6 +129,14 @@ def main() -> int:
     from workbench.stages import Registry
 
     print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs (other work slows the figures)")
+    if only_workspaces:
+        workspaces_pass()
+        print(f"load average {os.getloadavg()[0]:.1f} at the end")
+        sys.stdout.flush()
+        if display is not None:
+            display.stop()
+            os._exit(0)
+        return 0
     cap = big_capture()
     n = 120
     times = 2.0 + np.arange(n) / 60.0  # playing at 60 Hz of display updates

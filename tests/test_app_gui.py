@@ -68,7 +68,7 @@ def shared(qapp, tmp_path_factory):
     reg = Registry(use_entry_points=False)
     for s in (EnvelopeOnsets, GapFinder, BadInputStage, SlowStage, Fingering):
         reg.register(s)
-    win = MainWindow(None, dialogs=False, registry_=reg)
+    win = MainWindow(None, dialogs=False, registry_=reg, workspace="overview")  # every view
     win.resize(1500, 950)
     win.show()
     yield win, reg, tmp_path_factory

@@ -76,6 +76,35 @@ def test_keystroke_grades_and_timing_against_onsets():
     assert KeyMark(0.0, 60, "right", 1, 0.5, 0.0, unreachable="too far").grade == "red"
 
 
+def test_the_animation_plays_where_the_audio_is():
+    """The bone model animates the score's nominal times; the timeline runs on the audio:
+    an event's strike shows at its detected onset, the lead-in before it runs at real time."""
+    from workbench.app.compute import motion_time_map
+
+    nominal = np.array([0.0, 0.5, 1.0, 1.5])
+
+    class S:
+        def nominal_times(self):
+            return nominal
+
+        def __len__(self):
+            return 4
+
+    on = Onsets(np.arange(4), np.array([2.0, 2.8, np.nan, 4.0]), [(60,)] * 4)
+    tm = motion_time_map(S(), on, offset_s=0.5)
+    assert tm.motion_time(2.8) == pytest.approx(0.5 + 0.5)  # event 1 heard at 2.8 s
+    assert tm.motion_time(1.0) == pytest.approx(-1.0 + 0.5)  # the lead-in at real time
+    assert float(tm.audio_time(1.5)) == pytest.approx(4.0)
+    assert float(tm.audio_time(1.0)) == pytest.approx(3.4)  # the skipped event interpolated
+    rows = [{"time_s": 0.5, "midi": 60, "hand": "right", "finger": 1, "error_mm": 1.0}]
+    from workbench.app.data import Keystroke
+
+    ks = [Keystroke(1, 3.0, 2.812, 2.8)]
+    m = key_marks(rows, on, time_map=tm, keystrokes=ks, nominal=nominal)
+    assert m[0].time_s == pytest.approx(2.8) and m[0].motion_s == pytest.approx(1.0)
+    assert m[0].timing_ms == pytest.approx(12.0) and m[0].grade == "amber"
+
+
 def test_close_up_follows_the_hand_that_plays():
     m = make_motion(seconds=4.0, rate=60.0)
     world = m.world_positions()

@@ -452,6 +452,7 @@ class KeyMark:
     tip_mm: float | None
     timing_ms: float | None
     unreachable: str = ""
+    motion_s: float | None = None  # the strike on the animation's clock (None: the same)
 
     @property
     def grade(self) -> str:
@@ -462,15 +463,71 @@ class KeyMark:
 
     def label(self) -> str:
         tip = f"tip {self.tip_mm:.1f} mm" if self.tip_mm is not None else "tip –"
-        tim = f"{self.timing_ms:+.0f} ms" if self.timing_ms is not None else "onset –"
+        tim = f"timing {self.timing_ms:+.0f} ms" if self.timing_ms is not None else "timing –"
         hand = "R" if self.hand.startswith("r") else "L"
         return f"{note_name(self.midi)} {hand}{self.finger}  {tip}  {tim}" + (
             "  UNREACHABLE" if self.unreachable else "")
 
 
-def key_marks(rows: list[dict] | None, onsets: Onsets | None, window_s: float = 0.15) -> list[KeyMark]:
-    """The bone-model report's keystrokes (`out/animation.json`) with their timing error
-    against the nearest detected onset of an event holding that key (within `window_s`)."""
+def _interp_real_time(x, xp: np.ndarray, fp: np.ndarray):
+    """Piecewise-linear through (xp, fp), running on at real time (slope 1) past the ends."""
+    x = np.asarray(x, dtype=float)
+    y = np.interp(x, xp, fp)
+    y = np.where(x < xp[0], fp[0] + (x - xp[0]), y)
+    return np.where(x > xp[-1], fp[-1] + (x - xp[-1]), y)
+
+
+@dataclass
+class TimeMap:
+    """The timeline (audio) time ↔ the bone-model animation's time.
+
+    The bone solver animates the score's nominal times (its report's keystroke `time_s`,
+    the music time; the motion starts `offset_s` before it). The timeline runs on the
+    audio, so the playback shows motion time `motion_time(t)`: the music time of the
+    score position being heard (through the detected onsets of the events), plus the
+    offset. Without onsets the two clocks are the same music time."""
+
+    audio: np.ndarray  # knots, increasing
+    music: np.ndarray
+    offset_s: float = 0.0
+
+    def motion_time(self, t: float) -> float:
+        return float(_interp_real_time(t, self.audio, self.music)) + self.offset_s
+
+    def audio_time(self, music_s):
+        return _interp_real_time(music_s, self.music, self.audio)
+
+
+def motion_time_map(score: Score | None, onsets: Onsets | None, offset_s: float = 0.0) -> TimeMap:
+    """The `TimeMap` of a score animated at its nominal times, heard at its onsets."""
+    if score is None or len(score) < 2:
+        return TimeMap(np.array([0.0, 1.0]), np.array([0.0, 1.0]), offset_s)
+    nominal = np.asarray(score.nominal_times(), dtype=float)
+    audio, _src = event_times(score, onsets)
+    ok = np.isfinite(audio) & np.isfinite(nominal)
+    a, m = audio[ok], nominal[ok]
+    keep = np.concatenate([[True], (np.diff(a) > 1e-6) & (np.diff(m) > 1e-6)]) if len(a) > 1 else ok[ok]
+    a, m = a[keep], m[keep]
+    good = np.concatenate([[True], np.diff(a) > 0])  # the onsets in order only
+    a, m = np.maximum.accumulate(a[good]), m[good]
+    if len(a) < 2:
+        return TimeMap(np.array([0.0, 1.0]), np.array([0.0, 1.0]), offset_s)
+    return TimeMap(a, m, offset_s)
+
+
+def key_marks(rows: list[dict] | None, onsets: Onsets | None, window_s: float = 0.15,
+              time_map: TimeMap | None = None, keystrokes: list | None = None,
+              nominal: np.ndarray | None = None) -> list[KeyMark]:
+    """The bone-model report's keystrokes (`out/animation.json`) with their timing error.
+
+    Without a `time_map` the keystrokes are on the timeline's clock and the timing error
+    is the strike against the nearest detected onset of that key (within `window_s`).
+    With one (the animation on the score's nominal times), each strike goes to the
+    timeline through it and its timing error is the captured key's press (the sync
+    report's `keystrokes`, synced) against the onset of its event (`nominal`: the score's
+    nominal times, to find the event)."""
+    if time_map is not None:
+        return _mapped_marks(rows, time_map, keystrokes or [], nominal)
     out = []
     on_t: dict[int, np.ndarray] = {}
     if onsets is not None:
@@ -496,6 +553,32 @@ def key_marks(rows: list[dict] | None, onsets: Onsets | None, window_s: float = 
         out.append(KeyMark(t, midi, str(r.get("hand", "right")), int(r.get("finger") or 0),
                            None if err is None else float(err), timing, str(r.get("unreachable") or "")))
     return sorted(out, key=lambda m: m.time_s)
+
+
+def _mapped_marks(rows, time_map: TimeMap, keystrokes: list, nominal: np.ndarray | None) -> list[KeyMark]:
+    press = {}
+    for k in keystrokes:
+        ev, ts, on = getattr(k, "event", None), getattr(k, "synced_time_s", None), getattr(k, "onset_s", None)
+        if ev is not None and ts is not None and on is not None and np.isfinite(ts) and np.isfinite(on):
+            press[int(ev)] = 1000.0 * (float(ts) - float(on))
+    out = []
+    for r in rows or []:
+        try:
+            m, midi = float(r["time_s"]), int(r["midi"])
+        except (KeyError, TypeError, ValueError):
+            continue
+        timing = None
+        if nominal is not None and len(nominal):
+            e = int(np.argmin(np.abs(nominal - m)))
+            if abs(nominal[e] - m) < 1e-3:
+                timing = press.get(e)
+        err = r.get("error_mm")
+        km = KeyMark(float(time_map.audio_time(m)), midi, str(r.get("hand", "right")),
+                     int(r.get("finger") or 0), None if err is None else float(err), timing,
+                     str(r.get("unreachable") or ""))
+        km.motion_s = m + time_map.offset_s
+        out.append(km)
+    return sorted(out, key=lambda k: k.time_s)
 
 
 def hand_joint_groups(names: list[str]) -> dict[str, np.ndarray]:
@@ -525,7 +608,7 @@ def follow_track(world: np.ndarray, names: list[str], rate: float, marks: list[K
     t = np.arange(n) / rate
     score = np.zeros((n, len(hands)))
     if marks:
-        mt = np.array([m.time_s for m in marks])
+        mt = np.array([m.time_s if m.motion_s is None else m.motion_s for m in marks])
         for k, h in enumerate(hands):
             sel = np.array([m.hand.startswith(h[0]) for m in marks])
             ts = np.sort(mt[sel])

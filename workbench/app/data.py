@@ -46,6 +46,7 @@ class ViewData:
     motion: Motion | None = None
     keystrokes: list[Keystroke] = field(default_factory=list)
     strikes: list[dict] = field(default_factory=list)  # the bone model's keystrokes (its report)
+    animation_offset_s: float = 0.0  # the motion starts this long before the music (its report)
     truth_keystrokes: np.ndarray | None = None
     problems: list[Problem] = field(default_factory=list)
     messages: list[str] = field(default_factory=list)
@@ -117,6 +118,10 @@ def load_view_data(session: Session, progress: Progress | None = None) -> ViewDa
     if data.motion is not None:
         arep = _try(data, "animation report", lambda: session.report("animation")) or {}
         data.strikes = [k for k in arep.get("keystrokes", []) or [] if isinstance(k, dict)]
+        try:
+            data.animation_offset_s = float(arep.get("time_offset_s") or 0.0)
+        except (TypeError, ValueError):
+            data.animation_offset_s = 0.0
     progress(0.95, "problems")
     data.problems = _try(data, "problems", session.problems) or []
     progress(1.0, "loaded")

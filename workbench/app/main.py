@@ -607,10 +607,16 @@ class MainWindow(QMainWindow):
         if d.score is not None and len(d.score):
             times, _src = event_times(d.score, d.onsets)
             roll = roll_notes(d.score, times)
-        from .compute import key_marks
+        from .compute import key_marks, motion_time_map
 
+        tmap, marks = None, key_marks(d.strikes, d.onsets)
+        if d.motion is not None and d.score is not None and len(d.score) > 1:
+            # the bone model animates the score's nominal times: play it where the audio is
+            tmap = motion_time_map(d.score, d.onsets, d.animation_offset_s)
+            marks = key_marks(d.strikes, d.onsets, time_map=tmap, keystrokes=d.keystrokes,
+                              nominal=d.score.nominal_times())
         self.playback.set_data(d.motion, d.captures.get("markers"), d.captures.get("synced"), roll,
-                               key_marks(d.strikes, d.onsets))
+                               marks, tmap)
         if self.selected_event is not None:
             self.score_view.select_event(self.selected_event)
 

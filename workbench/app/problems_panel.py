@@ -203,6 +203,8 @@ class ProblemsPanel(QWidget):
         members = members or [p]
         markers = {q.marker for q in members if q.marker}
         subject = what(p) if len(markers) <= 1 else f"{len(markers)} markers"
+        if not subject and count == 1:  # no marker or event (a ghost): say what it is here,
+            subject = p.message if len(p.message) <= 48 else p.message[:47] + "…"  # the dock is narrow
         place = where(p) if count == 1 else group_where(members)
         if len(markers) > 1:
             place = WHOLE_TAKE
@@ -215,7 +217,8 @@ class ProblemsPanel(QWidget):
         worst = max(members, key=lambda q: ("info", "warning", "error").index(q.severity)
                     if q.severity in ("info", "warning", "error") else 0)
         it.setForeground(0, QBrush(QColor(SEVERITY_COLOURS.get(worst.severity, "#ccc"))))
-        it.setToolTip(5, group_message(members))
+        for c in range(6):
+            it.setToolTip(c, group_message(members))
         return it
 
     def set_problems(self, problems: list[Problem]) -> None:

@@ -58,7 +58,7 @@ WORKSPACES: tuple[Workspace, ...] = (
               dock_px=(300, 300),
               tip="the spectrogram large, the weight curve, the onset table and the noise slider"),
     Workspace("motion", "Motion", "Ctrl+3", "playback",
-              (("lane", 12), ("score", 22), ("playback", 66)),
+              (("lane", 15), ("score", 21), ("playback", 64)),
               left=False, right=False, gaps=False, lane_only=True, stage_output="animation",
               tip="the playback close-up large, the score with fingers and the keystroke lane"),
     Workspace("overview", "Overview", "Ctrl+4", "spectrogram",

@@ -12,7 +12,7 @@ from PyQt6.QtWidgets import QSizePolicy, QCheckBox, QHBoxLayout, QLabel, QPushBu
 from ...model import Capture, Motion
 from ...model.keyboard import KEY_DIP_MM, LOWEST_MIDI, standard_keyboard
 from ..colors import marker_rgb
-from ..compute import GRADE_RGB, KeyMark, RollNote, follow_track
+from ..compute import GRADE_RGB, KeyMark, RollNote, TimeMap, follow_track
 from ..layers import Layer
 from ..scene import (BACKGROUND, BLACK_RGB, DOWN_BLACK_RGB, DOWN_WHITE_RGB, WHITE_RGB,
                      KeyboardMesh, keyboard_frame_mesh, points, set_camera)
@@ -105,8 +105,13 @@ class PlaybackView(QWidget):
     # ------------------------------------------------------------------- data
     def set_data(self, motion: Motion | None, markers: Capture | None = None,
                  synced: Capture | None = None, roll: list[RollNote] | None = None,
-                 marks: list[KeyMark] | None = None) -> None:
+                 marks: list[KeyMark] | None = None, time_map: TimeMap | None = None) -> None:
+        """What to play: the bone model (on its own clock, through `time_map` from the
+        timeline's; None: the same clock), its virtual markers, the synced capture (on the
+        timeline's clock), the notes (keys from the score when there is no motion) and the
+        keystrokes to mark."""
         self.motion = motion
+        self.time_map = time_map
         self.marks = list(marks or [])
         self._mark_t = np.array([m.time_s for m in self.marks])
         self._focus, self._span = None, None
@@ -155,7 +160,7 @@ class PlaybackView(QWidget):
         self.camera("close" if self.close_up else "player")
         self.update_frame()
 
-    CLOSE_SPAN_MM = (330.0, 190.0)
+    CLOSE_SPAN_MM = (330.0, 160.0)  # about an octave and a half, a hand's reach
 
     def camera(self, preset: str) -> None:
         """A camera preset; 'close' follows the active hand at key level as time moves
@@ -172,7 +177,7 @@ class PlaybackView(QWidget):
 
     def _follow_hand(self) -> None:
         tr = self.track
-        f = min(max(int(round(self.time * self.motion.rate)), 0), len(tr) - 1)
+        f = min(max(int(round(self.motion_time() * self.motion.rate)), 0), len(tr) - 1)
         p = tr[f]
         if not np.isfinite(p).all():
             ok = np.flatnonzero(np.isfinite(tr).all(axis=1))
@@ -186,10 +191,15 @@ class PlaybackView(QWidget):
         self.time = t
         self.update_frame()
 
+    def motion_time(self) -> float:
+        """The bone model's time at the timeline's time."""
+        tm = getattr(self, "time_map", None)
+        return self.time if tm is None else tm.motion_time(self.time)
+
     def _keys_down(self) -> np.ndarray:
         m = self.motion
         if m is not None and m.keys_down is not None and m.n_frames:
-            f = min(max(int(round(self.time * m.rate)), 0), m.n_frames - 1)
+            f = min(max(int(round(self.motion_time() * m.rate)), 0), m.n_frames - 1)
             return np.asarray(m.keys_down[f], dtype=float)
         down = np.zeros(len(self.keyboard))
         s, e, p = self._roll_arrays
@@ -206,7 +216,7 @@ class PlaybackView(QWidget):
         self._shown_down = down
         self.down = down
         if self.world is not None and self.motion is not None and len(self.world):
-            f = min(max(int(round(self.time * self.motion.rate)), 0), len(self.world) - 1)
+            f = min(max(int(round(self.motion_time() * self.motion.rate)), 0), len(self.world) - 1)
             pos = self.world[f]
             import pyvista as pv
 
@@ -221,8 +231,10 @@ class PlaybackView(QWidget):
         if self.close_up and self.track is not None:
             self._follow_hand()
         self._draw_marks()
-        self.l_markers.set(self._capture_points(self.markers) if self.show_markers.isChecked() else None)
-        self.l_synced.set(self._capture_points(self.synced) if self.show_synced.isChecked() else None)
+        # the bone model's virtual markers are on its clock, the synced capture on the timeline's
+        self.l_markers.set(self._capture_points(self.markers, self.motion_time())
+                           if self.show_markers.isChecked() else None)
+        self.l_synced.set(self._capture_points(self.synced, self.time) if self.show_synced.isChecked() else None)
         self._redraw()
 
     MARK_BEFORE_S, MARK_AFTER_S = 0.02, 0.45
@@ -259,10 +271,10 @@ class PlaybackView(QWidget):
             actor.SetPosition(10, y)
             y += 20 * len(lines[g])
 
-    def _capture_points(self, c: Capture | None):
+    def _capture_points(self, c: Capture | None, t: float):
         if c is None or c.n_frames == 0:
             return None
-        f = int(round(self.time * c.rate)) - c.first_frame
+        f = int(round(t * c.rate)) - c.first_frame
         if not 0 <= f < c.n_frames:
             return None
         pres = c.present[f]
