@@ -377,10 +377,14 @@ def second_pass() -> None:
                   f"{(time.perf_counter() - t0) / 10 * 1000:.1f} ms")
 
 
-def startup_times(root: Path, runs: int = 3) -> list[tuple[float, float]]:
-    """(first frame, session shown) in seconds from launching `pianocg open ROOT`, per run
-    (the first is cold for this session's files; the others warm)."""
+def startup_times(root: Path, runs: int = 3) -> list[tuple[float, float, float, float]]:
+    """(first frame, session shown, the process's CPU seconds to its exit, its CPU seconds
+    to the first frame) from launching
+    `pianocg open ROOT`, per run (the first cold for this session's files; the others warm).
+    On a loaded machine the wall times stretch; the CPU time says what the run itself cost."""
     import subprocess
+
+    import resource
 
     exe = Path(sys.executable).parent / "pianocg"
     out = []
@@ -388,6 +392,7 @@ def startup_times(root: Path, runs: int = 3) -> list[tuple[float, float]]:
         env = dict(os.environ, PIANOCG_REPORT_FIRST_PAINT="exit", QT_QPA_PLATFORM="xcb",
                    XDG_CONFIG_HOME=cfg)  # the settings of these runs stay out of the user's
         for _ in range(runs):
+            ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
             t0 = time.perf_counter()
             p = subprocess.Popen([str(exe), "open", str(root)], env=env, stdout=subprocess.PIPE,
                                  stderr=subprocess.DEVNULL, text=True)
@@ -396,10 +401,16 @@ def startup_times(root: Path, runs: int = 3) -> list[tuple[float, float]]:
                 key = line.split()[0] if line.strip() else ""
                 if key in ("first-frame", "session-shown"):
                     seen[key] = time.perf_counter() - t0
+                    cpu_at = [w for w in line.split() if w.startswith("cpu=")]
+                    if cpu_at:
+                        seen[key + " cpu"] = float(cpu_at[0][4:])
                 if key == "session-shown":
                     break
             p.wait(60)
-            out.append((seen.get("first-frame", float("nan")), seen.get("session-shown", float("nan"))))
+            ru1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+            cpu = (ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime)
+            out.append((seen.get("first-frame", float("nan")), seen.get("session-shown", float("nan")), cpu,
+                        seen.get("first-frame cpu", float("nan"))))
     return out
 
 
@@ -419,8 +430,12 @@ def workspaces_pass() -> None:
         cold, warm = runs[0], runs[1:]
         wf = float(np.median([r[0] for r in warm]))
         ws_ = float(np.median([r[1] for r in warm]))
+        wc = float(np.median([r[2] for r in warm]))
+        wfc = float(np.median([r[3] for r in warm]))
         print(f"pianocg open → first painted frame: cold {cold[0]:.2f} s, warm {wf:.2f} s "
-              f"(median of {len(warm)}); session shown: cold {cold[1]:.2f} s, warm {ws_:.2f} s")
+              f"(median of {len(warm)}); session shown: cold {cold[1]:.2f} s, warm {ws_:.2f} s; "
+              f"CPU to the first frame {wfc:.2f} s (warm), to the session shown and exit {wc:.2f} s; load average "
+              f"{os.getloadavg()[0]:.1f}")
         win = MainWindow(root, dialogs=False, workspace="motion")
         win.resize(1600, 1000)
         win.show()
@@ -445,15 +460,18 @@ def workspaces_pass() -> None:
             win.timeline.set_time(float(t))
             app.processEvents()
         renders[0] = 0
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for t in times[20:]:
             win.timeline.set_time(float(t))
             app.processEvents()
-        dt = time.perf_counter() - t0
+        dt, cpu = time.perf_counter() - t0, time.process_time() - c0
         pb.plotter.ren_win.RemoveObserver(tag)
         n = len(times) - 20
-        print(f"Motion workspace playing (1600×1000 window, close-up {pb.plotter.window_size[0]}×"
-              f"{pb.plotter.window_size[1]} px): {n / dt:.1f} fps, {renders[0] / n:.1f} playback renders/frame")
+        iw = pb.plotter.interactor
+        print(f"Motion workspace playing ({win.width()}×{win.height()} window, close-up {iw.width()}×"
+              f"{iw.height()} px): {n / dt:.1f} fps, {renders[0] / n:.1f} playback renders/frame; "
+              f"CPU {cpu / n * 1000:.0f} ms per frame (all threads; {n / cpu:.0f} fps if it had "
+              f"the CPU to itself), load average {os.getloadavg()[0]:.1f}")
         print("main view's share of the window: " + ", ".join(
             f"{w.name} ({w.main}) {shares[w.name] * 100:.0f}%" for w in WORKSPACES))
         win.close()

@@ -356,10 +356,12 @@ def test_end_to_end_open_run_tune_swap_undo_export_close(qtbot, tmp_path, wins):
 
     _win, reg, _ = wins
     root = make_session(tmp_path / "s", outputs=False, labelled=True)
-    win = MainWindow(root, dialogs=False, registry_=reg)
+    win = MainWindow(root, dialogs=False, registry_=reg, open_after_paint=True)  # as `pianocg open`
+    assert win.session is None  # the window paints first, then opens the session
     win.resize(1600, 1000)
     win.show()
     qtbot.waitExposed(win)
+    qtbot.waitUntil(lambda: win.session is not None, timeout=WAIT_MS)
     assert win.settle(120) and win.errors == []
     activate(qtbot, win)
     # Run all (the Run menu's action)

@@ -56,7 +56,13 @@ def bundled_sample_session() -> Path:
 
 class MainWindow(QMainWindow):
     def __init__(self, session: str | Path | Session | None = None, dialogs: bool = True,
-                 registry_=None, workspace: str | None = None, settings=None) -> None:
+                 registry_=None, workspace: str | None = None, settings=None,
+                 open_after_paint: bool = False) -> None:
+        """`workspace`: the one to start in (else the last one with `settings`, else
+        Motion); `settings`: a QSettings remembering the workspaces' layouts (`pianocg
+        open` passes one); `open_after_paint`: open `session` once the window has painted
+        its first frame, so the window shows at once (the stages' plugins and the data
+        load after)."""
         super().__init__()
         self.setWindowTitle(APP_NAME)
         self.resize(1600, 1000)
@@ -99,7 +105,12 @@ class MainWindow(QMainWindow):
         self._build_status_bar()
         self.workspaces.set(workspace or self.workspaces.initial())
         self.timeline.timeChanged.connect(self._time_changed)
-        if session is not None:
+        if session is not None and open_after_paint:
+            from .startup import open_after_first_paint
+
+            self.show_message(f"opening {session}…")
+            open_after_first_paint(self, lambda: self.open_session(session))
+        elif session is not None:
             self.open_session(session)
         else:
             self._refresh_panels()
@@ -155,7 +166,7 @@ class MainWindow(QMainWindow):
         self.left_dock = QDockWidget("Session && Pipeline", self)
         self.left_dock.setObjectName("session_pipeline")
         self.left_dock.setWidget(left_split)
-        self.left_dock.setMinimumWidth(330)
+        self.left_dock.setMinimumWidth(300)
         self.addDockWidget(Qt.DockWidgetArea.LeftDockWidgetArea, self.left_dock)
         self.problems = ProblemsPanel()
         self.markers_list = MarkerList()
@@ -292,6 +303,7 @@ class MainWindow(QMainWindow):
             stage = self.session.producer(ws.stage_output)
             if stage is not None:
                 self.pipeline.select(stage.name)
+        self._time_changed(self.timeline.time)  # the views that show now catch up
         if ws.name == "motion":
             self.playback.camera("close")
         base = f"{self.session.name} — {APP_NAME}" if self.session is not None else APP_NAME
@@ -625,8 +637,11 @@ class MainWindow(QMainWindow):
         playing = self.timeline.model.playing
         self.spectrogram.set_time(t)
         self.score_view.set_time(t)
-        self.trajectories.set_time(t)
-        self.playback.set_time(t)
+        # a 3D view the workspace hides costs a frame's work for nothing; it catches up
+        # when it shows again (`workspace_changed`)
+        for v in (self.trajectories, self.playback):
+            if v.isVisible() or not self.isVisible():
+                v.set_time(t)
         _ = playing
 
     # ============================================================ selection
@@ -1099,7 +1114,8 @@ def run_app(session: str | None = None) -> int:
     from PyQt6.QtCore import QSettings
 
     # the last workspace and every workspace's layout, across runs
-    win = MainWindow(path, settings=QSettings("PianoCG", "Workbench"))
+    # the window paints first; the session (the stages' plugins, the data) opens right after
+    win = MainWindow(path, settings=QSettings("PianoCG", "Workbench"), open_after_paint=True)
     if os.environ.get("PIANOCG_REPORT_FIRST_PAINT"):
         from .startup import report_first_paint
 

@@ -3,7 +3,8 @@
 With `PIANOCG_REPORT_FIRST_PAINT` set, `run_app` calls `report_first_paint`: the window
 prints one line when it paints its first frame (`first-frame`) and one when the session's
 data has loaded and its main view has painted with it (`session-shown`), each with the
-seconds since the process started; with the variable set to `exit` it then quits. The
+seconds since the process started and the CPU seconds it has used (`cpu=`: what the
+start costs, whatever else the machine is doing); with the variable set to `exit` it then quits. The
 benchmark reads the lines as they come, so the figures include the interpreter's start,
 the imports and the window's construction — what a user waits for.
 """
@@ -40,7 +41,7 @@ class _FirstPaint(QObject):
     def eventFilter(self, obj, ev) -> bool:
         if ev.type() == QEvent.Type.Paint and not self.first:
             self.first = True
-            print(f"first-frame {process_age_s():.3f}", flush=True)
+            print(f"first-frame {process_age_s():.3f} cpu={time.process_time():.3f}", flush=True)
             self.poll.start()
         return False
 
@@ -55,11 +56,36 @@ class _FirstPaint(QObject):
             if pl is not None:
                 pl.render()
         QApplication.processEvents()
-        print(f"session-shown {process_age_s():.3f} workspace={w.workspaces.current.name}", flush=True)
+        print(f"session-shown {process_age_s():.3f} cpu={time.process_time():.3f} "
+              f"workspace={w.workspaces.current.name}", flush=True)
         sys.stdout.flush()
         if self.quit_after:
             QTimer.singleShot(0, w.close)
             QTimer.singleShot(50, QApplication.instance().quit)
+
+
+class _AfterPaint(QObject):
+    def __init__(self, win, fn) -> None:
+        super().__init__(win)
+        self.fn, self.done = fn, False
+        QTimer.singleShot(3000, self._run)  # never painted (hidden, minimised): open anyway
+
+    def eventFilter(self, obj, ev) -> bool:
+        if ev.type() == QEvent.Type.Paint and not self.done:
+            QTimer.singleShot(0, self._run)  # after this paint has been shown
+        return False
+
+    def _run(self) -> None:
+        if not self.done:
+            self.done = True
+            self.fn()
+
+
+def open_after_first_paint(win, fn) -> None:
+    """Call `fn` once `win` has painted its first frame (at the latest after 3 s)."""
+    f = _AfterPaint(win, fn)
+    win.installEventFilter(f)
+    win._after_first_paint = f
 
 
 def report_first_paint(win) -> None:

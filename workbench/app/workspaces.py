@@ -55,7 +55,7 @@ WORKSPACES: tuple[Workspace, ...] = (
               tip="3D trajectories large, the gap strip, the marker list and the problems"),
     Workspace("onsets", "Onsets", "Ctrl+2", "spectrogram", (("spectrogram", 1),),
               left=True, right=True, tab="onsets", stage_output="onsets", gaps=False,
-              dock_px=(300, 300),
+              dock_px=(300, 280),
               tip="the spectrogram large, the weight curve, the onset table and the noise slider"),
     Workspace("motion", "Motion", "Ctrl+3", "playback",
               (("lane", 15), ("score", 21), ("playback", 64)),
