@@ -450,6 +450,7 @@ def workspaces_pass() -> None:
                 app.processEvents()
             shares[w.name] = win.main_view_share()
         win.set_workspace("motion")
+        win.resize(1600, 1000)  # the overview's minimum width may have grown the window
         for _ in range(3):
             app.processEvents()
         pb = win.playback

@@ -251,6 +251,9 @@ class ProblemsPanel(QWidget):
         self.tree.sortByColumn(0, Qt.SortOrder.AscendingOrder)
         for c in range(5):
             self.tree.resizeColumnToContents(c)
+        # the dock is narrow: the kind needs no more than its word, the subject says what
+        self.tree.setColumnWidth(0, min(self.tree.columnWidth(0), 150))
+        self.tree.setColumnWidth(2, min(self.tree.columnWidth(2), 190))
         self._filter()
 
     def _matches(self, p: Problem, kind, text: str) -> bool:

@@ -358,6 +358,8 @@ class SpectrogramView(QWidget):
         Reduced, the view shows only while there are keystrokes to draw."""
         self.lane_only = bool(on)
         self.plot.setVisible(not on)
+        # a hidden item still takes its row in a graphics layout: give the lane the room
+        self.plot.setMaximumHeight(0 if on else 16777215)
         self.wplot.setVisible(not on)
         self.show_truth.setVisible(not on)
         self.title.setText("<b>Keystrokes</b> — before and after the sync, against the onsets"
