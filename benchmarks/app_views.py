@@ -108,7 +108,7 @@ def fps(view, times, frames: int) -> tuple[float, float]:
 
 
 def main() -> int:
-    only_workspaces = "--workspaces" in sys.argv[1:]  # just the workspaces' figures
+    only_workspaces = "--workspaces" in sys.argv[1:] or "--motion" in sys.argv[1:]  # just the workspaces' figures
     display = None
     if not os.environ.get("DISPLAY"):
         from pyvirtualdisplay import Display
@@ -426,7 +426,10 @@ def workspaces_pass() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         root = make_session(Path(tmp) / "s", labelled=True)
         write_bvh(root / "out" / "animation.bvh", make_motion(seconds=20.0, rate=120.0))
-        runs = startup_times(root)
+        if "--motion" in sys.argv[1:]:  # only the playback figures (no launches of `pianocg open`)
+            runs = [(float("nan"),) * 4] * 2
+        else:
+            runs = startup_times(root)
         cold, warm = runs[0], runs[1:]
         wf = float(np.median([r[0] for r in warm]))
         ws_ = float(np.median([r[1] for r in warm]))
@@ -461,16 +464,30 @@ def workspaces_pass() -> None:
             win.timeline.set_time(float(t))
             app.processEvents()
         renders[0] = 0
+        r0 = pb.raster_renders
+        prof = None
+        if os.environ.get("APP_VIEWS_PROFILE"):  # where a frame goes (cProfile, top 25 by own time)
+            import cProfile
+
+            prof = cProfile.Profile()
+            prof.enable()
         t0, c0 = time.perf_counter(), time.process_time()
         for t in times[20:]:
             win.timeline.set_time(float(t))
             app.processEvents()
         dt, cpu = time.perf_counter() - t0, time.process_time() - c0
+        if prof is not None:
+            import pstats
+
+            prof.disable()
+            pstats.Stats(prof).sort_stats(os.environ.get("APP_VIEWS_PROFILE_SORT", "tottime")).print_stats(25)
         pb.plotter.ren_win.RemoveObserver(tag)
         n = len(times) - 20
-        iw = pb.plotter.interactor
+        iw = pb.stack
+        rs = (f"{(pb.raster_renders - r0) / n:.1f} raster renders/frame at "
+              f"{pb._fast_size()[0]}×{pb._fast_size()[1]} px, " if pb.fast else "")
         print(f"Motion workspace playing ({win.width()}×{win.height()} window, close-up {iw.width()}×"
-              f"{iw.height()} px): {n / dt:.1f} fps, {renders[0] / n:.1f} playback renders/frame; "
+              f"{iw.height()} px): {n / dt:.1f} fps, {rs}{renders[0] / n:.1f} full-size renders/frame; "
               f"CPU {cpu / n * 1000:.0f} ms per frame (all threads; {n / cpu:.0f} fps if it had "
               f"the CPU to itself), load average {os.getloadavg()[0]:.1f}")
         print("main view's share of the window: " + ", ".join(

@@ -633,16 +633,39 @@ class MainWindow(QMainWindow):
             self.score_view.select_event(self.selected_event)
 
     # ============================================================= timeline
+    FLAT_VIEWS_MIN_S = 0.1  # while time runs, the 2D views' cursors move at most 10 times a second
+
     def _time_changed(self, t: float) -> None:
         playing = self.timeline.model.playing
-        self.spectrogram.set_time(t)
-        self.score_view.set_time(t)
+        # a pyqtgraph repaint of the score or the spectrogram costs about what a 3D frame
+        # does: time changes closer together than FLAT_VIEWS_MIN_S (playback, scrubbing)
+        # move their cursors at 10 Hz, and the last time always lands
+        import time as _time
+
+        now = _time.monotonic()
+        self._flat_t = t
+        if now - getattr(self, "_flat_at", -1e9) < self.FLAT_VIEWS_MIN_S:
+            if not getattr(self, "_flat_pending", False):
+                self._flat_pending = True
+                QTimer.singleShot(int(self.FLAT_VIEWS_MIN_S * 1000), self._flush_flat_views)
+        else:
+            self._flat_at = now
+            self.spectrogram.set_time(t)
+            self.score_view.set_time(t)
         # a 3D view the workspace hides costs a frame's work for nothing; it catches up
         # when it shows again (`workspace_changed`)
         for v in (self.trajectories, self.playback):
             if v.isVisible() or not self.isVisible():
                 v.set_time(t)
         _ = playing
+
+    def _flush_flat_views(self) -> None:
+        import time as _time
+
+        self._flat_pending = False
+        self._flat_at = _time.monotonic()
+        self.spectrogram.set_time(self._flat_t)
+        self.score_view.set_time(self._flat_t)
 
     # ============================================================ selection
     def select_event(self, event: int | None) -> None:

@@ -69,6 +69,7 @@ def write_pngs(win, out: Path) -> list[Path]:
     """`window.png` and one PNG per view the current workspace shows."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    win.playback.leave_fast()  # the stills come from the full-size render
     plotters = tuple(v.plotter for v in (win.trajectories, win.playback) if v.isVisible())
     shots = {
         "window.png": (win, plotters),

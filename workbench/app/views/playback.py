@@ -7,7 +7,10 @@ the detected (or nominal) times, so the view is useful before the bone solver ru
 from __future__ import annotations
 
 import numpy as np
-from PyQt6.QtWidgets import QSizePolicy, QCheckBox, QHBoxLayout, QLabel, QPushButton, QVBoxLayout, QWidget
+from PyQt6.QtCore import Qt, QTimer
+from PyQt6.QtGui import QImage, QPainter
+from PyQt6.QtWidgets import (QSizePolicy, QCheckBox, QHBoxLayout, QLabel, QPushButton, QStackedWidget,
+                             QVBoxLayout, QWidget)
 
 from ...model import Capture, Motion
 from ...model.keyboard import KEY_DIP_MM, LOWEST_MIDI, standard_keyboard
@@ -26,7 +29,33 @@ def key_colour(key, pressed: bool) -> tuple[float, float, float]:
 from .header import view_header
 
 
+class _Raster(QWidget):
+    """Shows the playback's offscreen frame (rendered at a fraction of the view's pixels)
+    scaled up to the view: while the timeline moves, a frame costs a small software-GL
+    render and one image draw instead of a full-size render and the composition of a
+    native OpenGL window."""
+
+    def __init__(self, view) -> None:
+        super().__init__()
+        self.view = view
+        self.image: QImage | None = None
+        self.setAttribute(Qt.WidgetAttribute.WA_OpaquePaintEvent)
+        self.setSizePolicy(QSizePolicy.Policy.Expanding, QSizePolicy.Policy.Expanding)
+
+    def paintEvent(self, _e) -> None:
+        self.view._render_raster()
+        p = QPainter(self)
+        if self.image is not None:
+            p.drawImage(self.rect(), self.image)
+        p.end()
+
+
 class PlaybackView(QWidget):
+    # while time moves: render offscreen at this fraction of the view's size (each way)
+    RASTER_SCALE = 0.5
+    # back to the interactive (full-size, mouse-driven) render this long after the last change
+    RASTER_IDLE_MS = 350
+
     def __init__(self, parent=None) -> None:
         super().__init__(parent)
         import pyvista as pv
@@ -57,14 +86,28 @@ class PlaybackView(QWidget):
         self.plotter.remove_all_lights()
         self.plotter.add_light(pv.Light(light_type="headlight", intensity=0.9))
         self.plotter.set_background(BACKGROUND)
-        lay.addWidget(self.plotter.interactor, 1)
+        self.stack = QStackedWidget()
+        self.stack.addWidget(self.plotter.interactor)
+        self.raster = _Raster(self)
+        self.stack.addWidget(self.raster)
+        lay.addWidget(self.stack, 1)
+        self.raster_enabled = True
+        self.fast = False  # the raster is showing
+        self._fast_plotter = None
+        self._fast_dirty = True
+        self.raster_renders = 0
+        self._idle = QTimer(self)
+        self._idle.setSingleShot(True)
+        self._idle.setInterval(self.RASTER_IDLE_MS)
+        self._idle.timeout.connect(self.leave_fast)
         kb = standard_keyboard()
         self.keyboard = kb
         self.keys_mesh = KeyboardMesh(kb, key_colour)
         self.keys_actor = self.plotter.add_mesh(self.keys_mesh.mesh, scalars="rgb", rgb=True,
                                                 smooth_shading=False, reset_camera=False,
                                                 ambient=0.25, specular=0.15, show_scalar_bar=False)
-        self.plotter.add_mesh(keyboard_frame_mesh(), color=(0.22, 0.16, 0.12), reset_camera=False)
+        self._frame_mesh = keyboard_frame_mesh()
+        self.plotter.add_mesh(self._frame_mesh, color=(0.22, 0.16, 0.12), reset_camera=False)
         self.l_bones = Layer(self.plotter, color=(0.86, 0.74, 0.62), line_width=9,
                              render_lines_as_tubes=True)
         self.l_joints = Layer(self.plotter, color=(0.95, 0.88, 0.8), render_points_as_spheres=True,
@@ -100,7 +143,92 @@ class PlaybackView(QWidget):
         """Schedule one repaint: the render happens in the widget's paint event, so a
         burst of timeline changes renders once, not once per change and once more when
         Qt paints (screenshots render by themselves)."""
+        if self.fast:
+            self._fast_dirty = True
+            self.raster.update()
+        else:
+            self.plotter.update()
+
+    # ------------------------------------------------------------ raster mode
+    def enter_fast(self) -> None:
+        """Show the low-resolution offscreen frames (while the timeline moves)."""
+        if not self.raster_enabled or self.fast:
+            return
+        if self._fast_plotter is None:
+            try:
+                self._build_fast()
+            except Exception:  # no offscreen GL: stay interactive
+                self.raster_enabled = False
+                return
+        self.fast = True
+        self._fast_dirty = True
+        self.stack.setCurrentWidget(self.raster)
+
+    def leave_fast(self) -> None:
+        """Back to the interactive render widget (after the timeline stops moving)."""
+        self._idle.stop()
+        if not self.fast:
+            return
+        self.fast = False
+        self.stack.setCurrentWidget(self.plotter.interactor)
         self.plotter.update()
+
+    def _build_fast(self) -> None:
+        import pyvista as pv
+
+        sc = self.RASTER_SCALE
+        w, h = self._fast_size()
+        fp = pv.Plotter(off_screen=True, window_size=(w, h))
+        fp.ren_win.SetMultiSamples(0)
+        fp.remove_all_lights()
+        fp.add_light(pv.Light(light_type="headlight", intensity=0.9))
+        fp.set_background(BACKGROUND)
+        fp.add_mesh(self.keys_mesh.mesh, scalars="rgb", rgb=True, smooth_shading=False, reset_camera=False,
+                    ambient=0.25, specular=0.15, show_scalar_bar=False)
+        fp.add_mesh(self._frame_mesh, color=(0.22, 0.16, 0.12), reset_camera=False)
+        for layer in (self.l_bones, self.l_joints, self.l_markers, self.l_synced, self.l_marks):
+            layer.mirror(fp, sc)
+        self._fast_message = fp.add_text("", position="upper_left", font_size=max(5, round(9 * sc)),
+                                         color="#bbbbbb")
+        self._fast_texts = [fp.add_text("", position=(5, 5), font_size=max(6, round(11 * sc)),
+                                        color=GRADE_RGB[g]) for g in ("green", "amber", "red")]
+        self._fast_plotter = fp
+
+    def _fast_size(self) -> tuple[int, int]:
+        s = self.stack.size()
+        sc = self.RASTER_SCALE
+        return max(int(s.width() * sc), 16), max(int(s.height() * sc), 16)
+
+    def _render_raster(self) -> None:
+        fp = self._fast_plotter
+        if fp is None or not self._fast_dirty:
+            return
+        self._fast_dirty = False
+        self.raster_renders += 1
+        from vtkmodules.vtkCommonCore import vtkUnsignedCharArray
+        from vtkmodules.util.numpy_support import vtk_to_numpy
+
+        w, h = self._fast_size()
+        if tuple(fp.window_size) != (w, h):
+            fp.window_size = (w, h)
+        fp.camera.DeepCopy(self.plotter.camera)
+        fp.camera.SetClippingRange(self.plotter.camera.GetClippingRange())
+        self._fast_message.SetText(2, self.message.GetText(2) or "")
+        sc = self.RASTER_SCALE
+        for src, dst in zip(self.mark_texts, self._fast_texts):
+            dst.SetInput(src.GetInput() or "")
+            x, y = src.GetPosition()
+            dst.SetPosition(x * sc, y * sc)
+        rw = fp.ren_win
+        rw.Render()
+        arr = vtkUnsignedCharArray()
+        rw.GetPixelData(0, 0, w - 1, h - 1, 0, arr, 0)
+        rgb = vtk_to_numpy(arr).reshape(h, w, 3)[::-1]
+        # 0xffRRGGBB words (B, G, R, 255 bytes): Qt's own raster format, drawn without a conversion
+        img = np.empty((h, w, 4), dtype=np.uint8)
+        img[..., 0], img[..., 1], img[..., 2], img[..., 3] = rgb[..., 2], rgb[..., 1], rgb[..., 0], 255
+        self._fast_pixels = img  # the QImage borrows the buffer
+        self.raster.image = QImage(img.data, w, h, 4 * w, QImage.Format.Format_RGB32)
 
     # ------------------------------------------------------------------- data
     def set_data(self, motion: Motion | None, markers: Capture | None = None,
@@ -189,6 +317,9 @@ class PlaybackView(QWidget):
     # ------------------------------------------------------------------- time
     def set_time(self, t: float) -> None:
         self.time = t
+        if self.raster_enabled and self.isVisible():
+            self.enter_fast()
+            self._idle.start()
         self.update_frame()
 
     def motion_time(self) -> float:
