@@ -96,7 +96,12 @@ class MainWindow(QMainWindow):
         self._prepared_stages: set[str] = set()
         self.explainer = Explainer()
         self._explain_token = 0
+        # with `open_after_paint` the 3D views (PyVista and VTK: most of the start's CPU)
+        # are built after the window's first frame, just before the session opens
+        self._trajectories = self._playback = None
         self._build_views()
+        if not open_after_paint:
+            self._ensure_3d()
         self._build_docks()
         from .workspace_layout import WorkspaceSwitcher
 
@@ -109,7 +114,7 @@ class MainWindow(QMainWindow):
             from .startup import open_after_first_paint
 
             self.show_message(f"opening {session}…")
-            open_after_first_paint(self, lambda: self.open_session(session))
+            open_after_first_paint(self, lambda: (self._ensure_3d(), self.open_session(session)))
         elif session is not None:
             self.open_session(session)
         else:
@@ -117,20 +122,17 @@ class MainWindow(QMainWindow):
 
     # ================================================================ building
     def _build_views(self) -> None:
-        from .views.playback import PlaybackView
         from .views.score_view import ScoreView
         from .views.spectrogram import SpectrogramView
-        from .views.trajectories import TrajectoriesView
 
         self.spectrogram = SpectrogramView(self.jobs)
         self.score_view = ScoreView()
-        self.trajectories = TrajectoriesView()
-        self.playback = PlaybackView()
         # the two time views share the width (and their time axis); the 3D views sit
-        # side by side below them
+        # side by side below them (empty slots until `_ensure_3d` builds them)
         three_d = QSplitter(Qt.Orientation.Horizontal)
-        three_d.addWidget(self.trajectories)
-        three_d.addWidget(self.playback)
+        self._slots3d = {"trajectories": QWidget(), "playback": QWidget()}
+        three_d.addWidget(self._slots3d["trajectories"])
+        three_d.addWidget(self._slots3d["playback"])
         three_d.setSizes([500, 500])
         self.three_d = three_d
         centre = QSplitter(Qt.Orientation.Vertical)
@@ -151,10 +153,47 @@ class MainWindow(QMainWindow):
         self.spectrogram.onsetMoved.connect(self.move_onset)
         self.score_view.fingerEdited.connect(self.set_finger)
         self.score_view.noteSelected.connect(lambda e, p, h: self.explain([(e, p, h)]))
-        self.trajectories.swapRequested.connect(self.swap_markers)
-        self.trajectories.assignRequested.connect(self.assign_marker)
-        self.trajectories.assignPointRequested.connect(self.assign_point)
-        self.trajectories.captureChanged.connect(self._capture_shown)
+
+    @property
+    def trajectories(self):
+        self._ensure_3d()
+        return self._trajectories
+
+    @property
+    def playback(self):
+        self._ensure_3d()
+        return self._playback
+
+    def views_3d_built(self) -> bool:
+        return self._trajectories is not None
+
+    def view_widget(self, name: str) -> QWidget:
+        """A 3D view, or its empty slot while the view is not built yet."""
+        v = {"trajectories": self._trajectories, "playback": self._playback}[name]
+        return v if v is not None else self._slots3d[name]
+
+    def _ensure_3d(self) -> None:
+        """Build the two 3D views (once) in their slots."""
+        if self._trajectories is not None:
+            return
+        from .views.playback import PlaybackView
+        from .views.trajectories import TrajectoriesView
+
+        self._trajectories = TrajectoriesView()
+        self._playback = PlaybackView()
+        for i, (name, view) in enumerate((("trajectories", self._trajectories), ("playback", self._playback))):
+            slot = self._slots3d[name]
+            hidden = slot.isHidden()
+            self.three_d.replaceWidget(i, view)
+            view.setVisible(not hidden)
+            slot.deleteLater()
+        self._trajectories.swapRequested.connect(self.swap_markers)
+        self._trajectories.assignRequested.connect(self.assign_marker)
+        self._trajectories.assignPointRequested.connect(self.assign_point)
+        self._trajectories.captureChanged.connect(self._capture_shown)
+        ws = getattr(getattr(self, "workspaces", None), "current", None)
+        if ws is not None and ws.name == "motion":
+            self._playback.camera("close")
 
     def _build_docks(self) -> None:
         self.session_panel = SessionPanel()
@@ -304,7 +343,7 @@ class MainWindow(QMainWindow):
             if stage is not None:
                 self.pipeline.select(stage.name)
         self._time_changed(self.timeline.time)  # the views that show now catch up
-        if ws.name == "motion":
+        if ws.name == "motion" and self.views_3d_built():
             self.playback.camera("close")
         base = f"{self.session.name} — {APP_NAME}" if self.session is not None else APP_NAME
         self.setWindowTitle(f"{base} [{ws.title}]")
@@ -654,8 +693,8 @@ class MainWindow(QMainWindow):
             self.score_view.set_time(t)
         # a 3D view the workspace hides costs a frame's work for nothing; it catches up
         # when it shows again (`workspace_changed`)
-        for v in (self.trajectories, self.playback):
-            if v.isVisible() or not self.isVisible():
+        for v in (self._trajectories, self._playback):
+            if v is not None and (v.isVisible() or not self.isVisible()):
                 v.set_time(t)
         _ = playing
 
@@ -724,6 +763,8 @@ class MainWindow(QMainWindow):
             self.select_marker(p.marker, focus=True)
             if p.frame is not None:
                 self.trajectories.set_swap_range(p.frame, p.end_frame if p.end_frame is not None else p.frame)
+        elif p.kind == "ghost" and p.frame is not None:
+            self.trajectories.select_ghost(p.frame, p.end_frame if p.end_frame is not None else p.frame)
         clock = ""
         if p.clock == "capture" and t is not None:
             clock = ("  (capture clock → audio via the sync)" if self.data.clock_map.synced
@@ -1110,9 +1151,10 @@ class MainWindow(QMainWindow):
         self.audio_clock.stop()
         self.jobs.cancel_all()
         self.jobs.pool.waitForDone(3000)
-        for v in (self.trajectories, self.playback):
+        for v in (self._trajectories, self._playback):
             try:
-                v.plotter.close()
+                if v is not None:
+                    v.plotter.close()
             except Exception:
                 pass
         super().closeEvent(e)

@@ -114,7 +114,10 @@ class SpectrogramView(QWidget):
         self.lane.setMouseEnabled(x=True, y=False)
         self.lane.getAxis("left").setTicks([[(2, "onsets"), (1, "after sync"), (0, "before")]])
         self.lane.setYRange(-0.5, 2.5, padding=0)
-        self.lane.setMaximumHeight(90)
+        # three rows of labels need ~16 px each above the time axis: a squeezed lane (the
+        # Motion workspace gives the spectrogram's room to it) overlapped them
+        self.lane.setMinimumHeight(86)
+        self.lane.setMaximumHeight(110)
         self.lane_onsets = pg.ScatterPlotItem(symbol="t", size=8, pen=None, brush=pg.mkBrush("#ffd54f"))
         self.lane_capture = pg.ScatterPlotItem(symbol="s", size=6, pen=None, brush=pg.mkBrush("#b0b0b0"))
         self.lane_synced = pg.ScatterPlotItem(symbol="s", size=6, pen=None, brush=pg.mkBrush("#66bb6a"))

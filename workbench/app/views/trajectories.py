@@ -169,6 +169,9 @@ class TrajectoriesView(QWidget):
         self.selected_marker: str | None = None
         self.source: Capture | None = None  # the capture the labeller read (unlabelled points)
         self.picked_point: tuple[int, np.ndarray] | None = None  # (source frame, xyz)
+        # a ghost the triage went to: its source frames (first, last); its unlabelled
+        # points are drawn selected while the time is inside
+        self.ghost_frames: tuple[int, int] | None = None
         self._colours: list[tuple] = []
         self.clock_map = ClockMap.identity()
         self._focus, self._span = None, None
@@ -481,8 +484,24 @@ class TrajectoriesView(QWidget):
         s, e = sorted((self.swap_start.value(), self.swap_end.value()))
         self.assignRequested.emit(a, b, s, e)
 
+    def select_ghost(self, first: int, last: int) -> None:
+        """Select the unlabelled points of a ghost (source frames `first`..`last`): drawn
+        as the selection, the camera on them."""
+        self.selected_marker = None
+        self.picked_point = None
+        self.ghost_frames = (int(first), int(last))
+        self.sel_label.setText("selected <b>ghost</b> (unlabelled points)")
+        loose = self.unlabelled_now()
+        if len(loose):
+            p = np.asarray(loose, dtype=float).mean(axis=0)
+            self._follow_marker = None
+            self._focus, self._span = p, (300.0, 200.0)
+            set_camera(self.plotter, "player", p, (300.0, 200.0))
+        self.update_frame()
+
     def select_marker(self, name: str | None, focus: bool = False) -> None:
         self.selected_marker = name
+        self.ghost_frames = None
         if name:
             self.picked_point = None
         c = self.capture
@@ -515,6 +534,12 @@ class TrajectoriesView(QWidget):
         name = self.selected_marker
         if self.picked_point is not None and self.source_frame() == self.picked_point[0]:
             self.l_selected.set(points(self.picked_point[1][None]))
+            return
+        if self.ghost_frames is not None and not name:
+            g0, g1 = self.ghost_frames
+            sf = self.source_frame()
+            loose = self.unlabelled_now() if sf is not None and g0 <= sf <= g1 else np.zeros((0, 3))
+            self.l_selected.set(points(loose) if len(loose) else None)
             return
         if c is None or name not in c.names:
             self.l_selected.set(None)
