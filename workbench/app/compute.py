@@ -328,7 +328,7 @@ def framing_box(capture: Capture, frame: int, half_frames: int, mask: np.ndarray
     return lo, hi
 
 
-def frame_span(lo: np.ndarray, hi: np.ndarray, margin_mm: float = 50.0,
+def frame_span(lo: np.ndarray, hi: np.ndarray, margin_mm: float = 25.0,
                min_width_mm: float = 220.0) -> tuple[np.ndarray, tuple[float, float]]:
     """Camera focus and (width, height) span for `scene.set_camera` from a box."""
     centre = 0.5 * (lo + hi)

@@ -112,7 +112,9 @@ def set_camera(plotter, preset: str, focus: np.ndarray | None = None,
     w, h = plotter.window_size if hasattr(plotter, "window_size") else (4, 3)
     aspect = max(w / max(h, 1), 0.5)
     # a 30° view angle shows about 0.54 × the distance across vertically
-    dist = 1.15 * max(sw / (0.536 * aspect), sh / 0.536)
+    # the close-up keeps a little slack round the hand it follows; the others fit the data
+    slack = 1.15 if preset == "close" else 1.02
+    dist = slack * max(sw / (0.536 * aspect), sh / 0.536)
     pos = f + d * dist
     plotter.camera_position = [tuple(pos), tuple(f), up]
     plotter.camera.clipping_range = (1.0, 20.0 * max(sw, sh, dist))

@@ -116,7 +116,6 @@ class SpectrogramView(QWidget):
         self.lane.setYRange(-0.5, 2.5, padding=0)
         # three rows of labels need ~16 px each above the time axis: a squeezed lane (the
         # Motion workspace gives the spectrogram's room to it) overlapped them
-        self.lane.setMinimumHeight(86)
         self.lane.setMaximumHeight(110)
         self.lane_onsets = pg.ScatterPlotItem(symbol="t", size=8, pen=None, brush=pg.mkBrush("#ffd54f"))
         self.lane_capture = pg.ScatterPlotItem(symbol="s", size=6, pen=None, brush=pg.mkBrush("#b0b0b0"))
@@ -367,7 +366,10 @@ class SpectrogramView(QWidget):
         self.show_truth.setVisible(not on)
         self.title.setText("<b>Keystrokes</b> — before and after the sync, against the onsets"
                            if on else getattr(self, "_spec_title", "<b>Spectrogram</b>"))
-        self.lane.setMaximumHeight(16777215 if on else 90)
+        self.lane.setMaximumHeight(16777215 if on else 110)
+        # reduced, the lane's three row labels need ~18 px each besides its summary line and
+        # time axis: squeezed to the workspace's share they overlapped
+        self.setMinimumHeight(175 if on else 0)
         self.lane.setLabel("bottom", "time", units="s") if on else self.lane.setLabel("bottom", None)
         if on:
             self.setVisible(getattr(self, "_lane_wanted", False))
