@@ -310,6 +310,41 @@ def test_playback_close_up_marks_each_keystroke_when_it_happens(qtbot, tmp_path,
     assert win.playback.shown_marks == []
 
 
+def test_moving_time_shows_the_small_offscreen_render_then_the_interactive_view(qtbot, tmp_path, wins):
+    win = opened(qtbot, wins, make_session(tmp_path / "s"))
+    win.set_workspace("motion")
+    pb = win.playback
+    pb.set_data(make_motion(seconds=6.0, rate=60.0))
+    qtbot.wait(pb.RASTER_IDLE_MS + 100)
+    n0 = pb.raster_renders
+    for t in np.arange(1.0, 1.5, 1 / 30):
+        win.timeline.set_time(float(t))
+        qtbot.wait(5)
+    assert pb.fast and pb.stack.currentWidget() is pb.raster
+    assert pb.raster_renders > n0 and pb.raster.image is not None
+    w, h = pb._fast_size()
+    assert (pb.raster.image.width(), pb.raster.image.height()) == (w, h)
+    assert w <= pb.stack.width() * pb.RASTER_SCALE + 1
+    # the camera (the close-up following the hand) is the interactive one's
+    assert np.allclose(pb._fast_plotter.camera.focal_point, pb.plotter.camera.focal_point)
+    # the score cursor caught up with the last time
+    qtbot.waitUntil(lambda: abs(win.score_view.cursor.value() - win.timeline.time) < 1e-6, timeout=2000)
+    qtbot.waitUntil(lambda: not pb.fast, timeout=3000)
+    assert pb.stack.currentWidget() is pb.plotter.interactor
+
+
+def test_a_ghost_from_f8_is_selected_in_the_3d_view(qtbot, tmp_path, wins):
+    win = opened(qtbot, wins, make_session(tmp_path / "s", labelled=True))
+    win.set_workspace("labelling")
+    tv = win.trajectories
+    win.go_to_problem(Problem("labeller", "ghost", "1 unlabelled point(s) for 9 frames", clock="capture",
+                              time_s=1.0, end_s=1.1, frame=0, end_frame=10 ** 6))
+    assert tv.ghost_frames == (0, 10 ** 6) and tv.selected_marker is None
+    assert tv.l_selected.n_points == len(tv.unlabelled_now())
+    win.select_marker(tv.capture.names[0])
+    assert tv.ghost_frames is None
+
+
 def test_audio_plays_through_the_device_and_the_playhead_follows_it(qtbot, tmp_path, wins):
     from workbench.app.audio import audio_device_status
 
