@@ -15,10 +15,15 @@ Prints:
   sample session's labelled capture); the Problems list's rows for that session's
   findings, grouped against one row each; a finger edit (the fingering stage re-run
   with a pin) and a cost breakdown on the K.545 exposition; the audio feed's cost per
-  buffer and the gap strip through the capture ↔ audio clock map.
+  buffer and the gap strip through the capture ↔ audio clock map;
+* workspaces: the time from `pianocg open` (a new process, as a user starts it) to the
+  window's first painted frame and to the session shown, cold and warm; frames per
+  second of the whole window playing on the Motion workspace (every view following the
+  timeline, the playback close-up large), and the share of the window each workspace's
+  main view takes.
 
 Runs under a virtual display when there is none (pyvirtualdisplay + Xvfb).
-Run: .venv/bin/python benchmarks/app_views.py
+Run: .venv/bin/python benchmarks/app_views.py [--workspaces]  (only the last part)
 """
 
 from __future__ import annotations
@@ -103,6 +108,7 @@ def fps(view, times, frames: int) -> tuple[float, float]:
 
 
 def main() -> int:
+    only_workspaces = "--workspaces" in sys.argv[1:] or "--motion" in sys.argv[1:]  # just the workspaces' figures
     display = None
     if not os.environ.get("DISPLAY"):
         from pyvirtualdisplay import Display
@@ -123,6 +129,14 @@ def main() -> int:
     from workbench.stages import Registry
 
     print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs (other work slows the figures)")
+    if only_workspaces:
+        workspaces_pass()
+        print(f"load average {os.getloadavg()[0]:.1f} at the end")
+        sys.stdout.flush()
+        if display is not None:
+            display.stop()
+            os._exit(0)
+        return 0
     cap = big_capture()
     n = 120
     times = 2.0 + np.arange(n) / 60.0  # playing at 60 Hz of display updates
@@ -225,6 +239,7 @@ def main() -> int:
                   f"median {np.median(ts) * 1000:.0f} ms (max {max(ts) * 1000:.0f} ms), "
                   f"{full / np.median(ts):.1f}× faster, prepared {cache.prepares}×")
     second_pass()
+    workspaces_pass()
     sys.stdout.flush()
     if display is not None:
         display.stop()
@@ -360,6 +375,126 @@ def second_pass() -> None:
                 gap_image(cap, 1400, 34.0, fn)
             print(f"gap strip, {cap.n_markers} markers × 1400 columns, {label:22s}: "
                   f"{(time.perf_counter() - t0) / 10 * 1000:.1f} ms")
+
+
+def startup_times(root: Path, runs: int = 3) -> list[tuple[float, float, float, float]]:
+    """(first frame, session shown, the process's CPU seconds to its exit, its CPU seconds
+    to the first frame) from launching
+    `pianocg open ROOT`, per run (the first cold for this session's files; the others warm).
+    On a loaded machine the wall times stretch; the CPU time says what the run itself cost."""
+    import subprocess
+
+    import resource
+
+    exe = Path(sys.executable).parent / "pianocg"
+    out = []
+    with tempfile.TemporaryDirectory() as cfg:
+        env = dict(os.environ, PIANOCG_REPORT_FIRST_PAINT="exit", QT_QPA_PLATFORM="xcb",
+                   XDG_CONFIG_HOME=cfg)  # the settings of these runs stay out of the user's
+        for _ in range(runs):
+            ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+            t0 = time.perf_counter()
+            p = subprocess.Popen([str(exe), "open", str(root)], env=env, stdout=subprocess.PIPE,
+                                 stderr=subprocess.DEVNULL, text=True)
+            seen = {}
+            for line in p.stdout:
+                key = line.split()[0] if line.strip() else ""
+                if key in ("first-frame", "session-shown"):
+                    seen[key] = time.perf_counter() - t0
+                    cpu_at = [w for w in line.split() if w.startswith("cpu=")]
+                    if cpu_at:
+                        seen[key + " cpu"] = float(cpu_at[0][4:])
+                if key == "session-shown":
+                    break
+            p.wait(60)
+            ru1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+            cpu = (ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime)
+            out.append((seen.get("first-frame", float("nan")), seen.get("session-shown", float("nan")), cpu,
+                        seen.get("first-frame cpu", float("nan"))))
+    return out
+
+
+def workspaces_pass() -> None:
+    from PyQt6.QtWidgets import QApplication
+    from test_app_support import make_motion, make_session
+
+    from workbench.app.main import MainWindow
+    from workbench.app.workspaces import WORKSPACES
+    from workbench.io.bvh import write_bvh
+
+    app = QApplication.instance()
+    with tempfile.TemporaryDirectory() as tmp:
+        root = make_session(Path(tmp) / "s", labelled=True)
+        write_bvh(root / "out" / "animation.bvh", make_motion(seconds=20.0, rate=120.0))
+        if "--motion" in sys.argv[1:]:  # only the playback figures (no launches of `pianocg open`)
+            runs = [(float("nan"),) * 4] * 2
+        else:
+            runs = startup_times(root)
+        cold, warm = runs[0], runs[1:]
+        wf = float(np.median([r[0] for r in warm]))
+        ws_ = float(np.median([r[1] for r in warm]))
+        wc = float(np.median([r[2] for r in warm]))
+        wfc = float(np.median([r[3] for r in warm]))
+        print(f"pianocg open → first painted frame: cold {cold[0]:.2f} s, warm {wf:.2f} s "
+              f"(median of {len(warm)}); session shown: cold {cold[1]:.2f} s, warm {ws_:.2f} s; "
+              f"CPU to the first frame {wfc:.2f} s (warm), to the session shown and exit {wc:.2f} s; load average "
+              f"{os.getloadavg()[0]:.1f}")
+        win = MainWindow(root, dialogs=False, workspace="motion")
+        win.resize(1600, 1000)
+        win.show()
+        win.settle(120)
+        win.set_workspace("motion")
+        for _ in range(5):
+            app.processEvents()
+        shares = {}
+        for w in WORKSPACES:
+            win.set_workspace(w.name)
+            for _ in range(3):
+                app.processEvents()
+            shares[w.name] = win.main_view_share()
+        win.set_workspace("motion")
+        win.resize(1600, 1000)  # the overview's minimum width may have grown the window
+        for _ in range(3):
+            app.processEvents()
+        pb = win.playback
+        renders = [0]
+        tag = pb.plotter.ren_win.AddObserver("EndEvent", lambda *_a: renders.__setitem__(0, renders[0] + 1))
+        times = 2.0 + np.arange(240) / 60.0
+        for t in times[:20]:
+            win.timeline.set_time(float(t))
+            app.processEvents()
+        renders[0] = 0
+        r0 = pb.raster_renders
+        prof = None
+        if os.environ.get("APP_VIEWS_PROFILE"):  # where a frame goes (cProfile, top 25 by own time)
+            import cProfile
+
+            prof = cProfile.Profile()
+            prof.enable()
+        t0, c0 = time.perf_counter(), time.process_time()
+        for t in times[20:]:
+            win.timeline.set_time(float(t))
+            app.processEvents()
+        dt, cpu = time.perf_counter() - t0, time.process_time() - c0
+        if prof is not None:
+            import pstats
+
+            prof.disable()
+            pstats.Stats(prof).sort_stats(os.environ.get("APP_VIEWS_PROFILE_SORT", "tottime")).print_stats(25)
+        pb.plotter.ren_win.RemoveObserver(tag)
+        n = len(times) - 20
+        iw = pb.stack
+        rs = (f"{(pb.raster_renders - r0) / n:.1f} raster renders/frame at "
+              f"{pb._fast_size()[0]}×{pb._fast_size()[1]} px, " if pb.fast else "")
+        print(f"Motion workspace playing ({win.width()}×{win.height()} window, close-up {iw.width()}×"
+              f"{iw.height()} px): {n / dt:.1f} fps, {rs}{renders[0] / n:.1f} full-size renders/frame; "
+              f"CPU {cpu / n * 1000:.0f} ms per frame (all threads; {n / cpu:.0f} fps if it had "
+              f"the CPU to itself), load average {os.getloadavg()[0]:.1f}")
+        print("main view's share of the window: " + ", ".join(
+            f"{w.name} ({w.main}) {shares[w.name] * 100:.0f}%" for w in WORKSPACES))
+        win.close()
+        win.deleteLater()
+        app.processEvents()
 
 
 if __name__ == "__main__":

@@ -328,7 +328,7 @@ def framing_box(capture: Capture, frame: int, half_frames: int, mask: np.ndarray
     return lo, hi
 
 
-def frame_span(lo: np.ndarray, hi: np.ndarray, margin_mm: float = 50.0,
+def frame_span(lo: np.ndarray, hi: np.ndarray, margin_mm: float = 25.0,
                min_width_mm: float = 220.0) -> tuple[np.ndarray, tuple[float, float]]:
     """Camera focus and (width, height) span for `scene.set_camera` from a box."""
     centre = 0.5 * (lo + hi)
@@ -367,3 +367,276 @@ def sync_error_rgb(err_s: np.ndarray, frame_s: float) -> np.ndarray:
     rgb[ok & (err > frame_s + 1e-9) & (err <= 0.025)] = (255, 179, 0)
     rgb[ok & (err > 0.025)] = (229, 57, 53)
     return rgb
+
+
+# ------------------------------------------------------------- marker list, onsets
+@dataclass
+class MarkerRow:
+    """One marker of a labelled capture: its gaps, missing and filled frames."""
+
+    name: str
+    gaps: int
+    missing: int
+    filled: int
+
+
+def marker_rows(cap: Capture) -> list[MarkerRow]:
+    """Per marker of `cap`, how many gaps it has and how many frames are missing or filled."""
+    pres = cap.present
+    gaps: dict[str, int] = {}
+    for name, _s, _e in cap.gaps():
+        gaps[name] = gaps.get(name, 0) + 1
+    filled = cap.filled.sum(axis=0) if cap.filled is not None else np.zeros(cap.n_markers, int)
+    return [MarkerRow(n, gaps.get(n, 0), int((~pres[:, j]).sum()), int(filled[j]))
+            for j, n in enumerate(cap.names)]
+
+
+@dataclass
+class MovedOnset:
+    """An event whose onset moved by a parameter change: old and new time (NaN when
+    skipped) and the shift in ms (inf when it became or stopped being skipped)."""
+
+    event: int
+    old_s: float
+    new_s: float
+
+    @property
+    def shift_ms(self) -> float:
+        if np.isfinite(self.old_s) and np.isfinite(self.new_s):
+            return 1000.0 * (self.new_s - self.old_s)
+        return float("inf")
+
+
+def moved_onsets(before: Onsets | None, after: Onsets | None,
+                 threshold_s: float = 0.025) -> list[MovedOnset]:
+    """Events whose onset moved more than `threshold_s` between two results (or became,
+    or stopped being, skipped), the largest move first."""
+    if before is None or after is None:
+        return []
+    old = {int(e): float(t) for e, t in zip(before.events, before.times_s)}
+    out = []
+    for e, t in zip(after.events, after.times_s):
+        o = old.get(int(e))
+        if o is None:
+            continue
+        t = float(t)
+        if np.isfinite(o) != np.isfinite(t) or (np.isfinite(o) and abs(t - o) > threshold_s):
+            out.append(MovedOnset(int(e), o, t))
+    return sorted(out, key=lambda m: -abs(m.shift_ms))
+
+
+# ------------------------------------------------------------ keystroke feedback
+TIP_MM = (2.0, 5.0)      # fingertip error: green up to 2 mm, amber up to 5, red beyond
+TIMING_MS = (10.0, 25.0)  # timing error: green up to 10 ms, amber up to 25, red beyond
+GRADE_RGB = {"green": (0.30, 0.85, 0.40), "amber": (1.00, 0.70, 0.15), "red": (0.95, 0.25, 0.25)}
+
+
+def grade(value: float | None, limits: tuple[float, float]) -> int:
+    """0 green, 1 amber, 2 red for an error against its (green, amber) limits; −1 unknown."""
+    if value is None or not np.isfinite(value):
+        return -1
+    v = abs(float(value))
+    return 0 if v <= limits[0] else (1 if v <= limits[1] else 2)
+
+
+@dataclass
+class KeyMark:
+    """One keystroke of the bone model as the playback shows it: when, which key and hand,
+    the fingertip's distance from its target at the strike and the strike's distance from
+    the audio onset of that key, and the worse of the two grades."""
+
+    time_s: float
+    midi: int
+    hand: str
+    finger: int
+    tip_mm: float | None
+    timing_ms: float | None
+    unreachable: str = ""
+    motion_s: float | None = None  # the strike on the animation's clock (None: the same)
+
+    @property
+    def grade(self) -> str:
+        if self.unreachable:
+            return "red"
+        g = max(grade(self.tip_mm, TIP_MM), grade(self.timing_ms, TIMING_MS))
+        return ("green", "amber", "red")[max(g, 0)]
+
+    def label(self) -> str:
+        tip = f"tip {self.tip_mm:.1f} mm" if self.tip_mm is not None else "tip –"
+        tim = f"timing {self.timing_ms:+.0f} ms" if self.timing_ms is not None else "timing –"
+        hand = "R" if self.hand.startswith("r") else "L"
+        return f"{note_name(self.midi)} {hand}{self.finger}  {tip}  {tim}" + (
+            "  UNREACHABLE" if self.unreachable else "")
+
+
+def _interp_real_time(x, xp: np.ndarray, fp: np.ndarray):
+    """Piecewise-linear through (xp, fp), running on at real time (slope 1) past the ends."""
+    x = np.asarray(x, dtype=float)
+    y = np.interp(x, xp, fp)
+    y = np.where(x < xp[0], fp[0] + (x - xp[0]), y)
+    return np.where(x > xp[-1], fp[-1] + (x - xp[-1]), y)
+
+
+@dataclass
+class TimeMap:
+    """The timeline (audio) time ↔ the bone-model animation's time.
+
+    The bone solver animates the score's nominal times (its report's keystroke `time_s`,
+    the music time; the motion starts `offset_s` before it). The timeline runs on the
+    audio, so the playback shows motion time `motion_time(t)`: the music time of the
+    score position being heard (through the detected onsets of the events), plus the
+    offset. Without onsets the two clocks are the same music time."""
+
+    audio: np.ndarray  # knots, increasing
+    music: np.ndarray
+    offset_s: float = 0.0
+
+    def motion_time(self, t: float) -> float:
+        return float(_interp_real_time(t, self.audio, self.music)) + self.offset_s
+
+    def audio_time(self, music_s):
+        return _interp_real_time(music_s, self.music, self.audio)
+
+
+def motion_time_map(score: Score | None, onsets: Onsets | None, offset_s: float = 0.0) -> TimeMap:
+    """The `TimeMap` of a score animated at its nominal times, heard at its onsets."""
+    if score is None or len(score) < 2:
+        return TimeMap(np.array([0.0, 1.0]), np.array([0.0, 1.0]), offset_s)
+    nominal = np.asarray(score.nominal_times(), dtype=float)
+    audio, _src = event_times(score, onsets)
+    ok = np.isfinite(audio) & np.isfinite(nominal)
+    a, m = audio[ok], nominal[ok]
+    keep = np.concatenate([[True], (np.diff(a) > 1e-6) & (np.diff(m) > 1e-6)]) if len(a) > 1 else ok[ok]
+    a, m = a[keep], m[keep]
+    good = np.concatenate([[True], np.diff(a) > 0])  # the onsets in order only
+    a, m = np.maximum.accumulate(a[good]), m[good]
+    if len(a) < 2:
+        return TimeMap(np.array([0.0, 1.0]), np.array([0.0, 1.0]), offset_s)
+    return TimeMap(a, m, offset_s)
+
+
+def key_marks(rows: list[dict] | None, onsets: Onsets | None, window_s: float = 0.15,
+              time_map: TimeMap | None = None, keystrokes: list | None = None,
+              nominal: np.ndarray | None = None) -> list[KeyMark]:
+    """The bone-model report's keystrokes (`out/animation.json`) with their timing error.
+
+    Without a `time_map` the keystrokes are on the timeline's clock and the timing error
+    is the strike against the nearest detected onset of that key (within `window_s`).
+    With one (the animation on the score's nominal times), each strike goes to the
+    timeline through it and its timing error is the captured key's press (the sync
+    report's `keystrokes`, synced) against the onset of its event (`nominal`: the score's
+    nominal times, to find the event)."""
+    if time_map is not None:
+        return _mapped_marks(rows, time_map, keystrokes or [], nominal)
+    out = []
+    on_t: dict[int, np.ndarray] = {}
+    if onsets is not None:
+        acc: dict[int, list[float]] = {}
+        for t, ps in zip(onsets.times_s, onsets.pitches):
+            if np.isfinite(t):
+                for p in ps:
+                    acc.setdefault(int(p), []).append(float(t))
+        on_t = {p: np.sort(np.array(v)) for p, v in acc.items()}
+    for r in rows or []:
+        try:
+            t, midi = float(r["time_s"]), int(r["midi"])
+        except (KeyError, TypeError, ValueError):
+            continue
+        timing = None
+        ts = on_t.get(midi)
+        if ts is not None and len(ts):
+            d = ts - t
+            k = int(np.argmin(np.abs(d)))
+            if abs(d[k]) <= window_s:
+                timing = -1000.0 * float(d[k])  # strike after the onset: positive
+        err = r.get("error_mm")
+        out.append(KeyMark(t, midi, str(r.get("hand", "right")), int(r.get("finger") or 0),
+                           None if err is None else float(err), timing, str(r.get("unreachable") or "")))
+    return sorted(out, key=lambda m: m.time_s)
+
+
+def _mapped_marks(rows, time_map: TimeMap, keystrokes: list, nominal: np.ndarray | None) -> list[KeyMark]:
+    press = {}
+    for k in keystrokes:
+        ev, ts, on = getattr(k, "event", None), getattr(k, "synced_time_s", None), getattr(k, "onset_s", None)
+        if ev is not None and ts is not None and on is not None and np.isfinite(ts) and np.isfinite(on):
+            press[int(ev)] = 1000.0 * (float(ts) - float(on))
+    out = []
+    for r in rows or []:
+        try:
+            m, midi = float(r["time_s"]), int(r["midi"])
+        except (KeyError, TypeError, ValueError):
+            continue
+        timing = None
+        if nominal is not None and len(nominal):
+            e = int(np.argmin(np.abs(nominal - m)))
+            if abs(nominal[e] - m) < 1e-3:
+                timing = press.get(e)
+        err = r.get("error_mm")
+        km = KeyMark(float(time_map.audio_time(m)), midi, str(r.get("hand", "right")),
+                     int(r.get("finger") or 0), None if err is None else float(err), timing,
+                     str(r.get("unreachable") or ""))
+        km.motion_s = m + time_map.offset_s
+        out.append(km)
+    return sorted(out, key=lambda k: k.time_s)
+
+
+def hand_joint_groups(names: list[str]) -> dict[str, np.ndarray]:
+    """Joint indices of each hand ('right', 'left') below the wrist (wrist included):
+    what the close-up camera frames."""
+    out = {}
+    for side, pre in (("right", "R_"), ("left", "L_")):
+        idx = [j for j, n in enumerate(names) if n.upper().startswith(pre)
+               and not any(a in n.upper() for a in ARM_PARTS)]
+        if idx:
+            out[side] = np.array(idx, dtype=int)
+    return out
+
+
+def follow_track(world: np.ndarray, names: list[str], rate: float, marks: list[KeyMark],
+                 keys_down: np.ndarray | None = None, smooth_s: float = 0.6) -> np.ndarray:
+    """Per frame, the point the close-up camera looks at: the centroid of the *active*
+    hand (the one with the most keystrokes within ±0.4 s, else the one nearest the keys
+    held down, else the one active before), moving-averaged over `smooth_s` so a change
+    of hand pans rather than cuts. NaN rows where nothing is known."""
+    n = len(world)
+    groups = hand_joint_groups(names)
+    if not groups or n == 0:
+        return np.full((n, 3), np.nan)
+    cents = {h: np.nanmean(world[:, ix], axis=1) for h, ix in groups.items()}
+    hands = list(cents)
+    t = np.arange(n) / rate
+    score = np.zeros((n, len(hands)))
+    if marks:
+        mt = np.array([m.time_s if m.motion_s is None else m.motion_s for m in marks])
+        for k, h in enumerate(hands):
+            sel = np.array([m.hand.startswith(h[0]) for m in marks])
+            ts = np.sort(mt[sel])
+            score[:, k] = np.searchsorted(ts, t + 0.4) - np.searchsorted(ts, t - 0.4)
+    if keys_down is not None and len(keys_down) == n and not score.any():
+        from ..model.keyboard import standard_keyboard
+
+        kx = np.array([k.centre_x for k in standard_keyboard()])
+        down = keys_down > 0.5
+        for f in np.flatnonzero(down.any(axis=1)):
+            x = kx[down[f]].mean()
+            d = [abs(cents[h][f, 0] - x) if np.isfinite(cents[h][f, 0]) else np.inf for h in hands]
+            score[f, int(np.argmin(d))] = 1.0
+    active = np.full(n, -1)
+    cur = 0
+    for f in range(n):
+        if score[f].max() > 0:
+            cur = int(np.argmax(score[f]))
+        active[f] = cur
+    c = np.stack([cents[h] for h in hands], axis=0)  # hands × frames × 3
+    focus = c[active, np.arange(n)]
+    w = max(int(round(smooth_s * rate)), 1)
+    ok = np.isfinite(focus).all(axis=1)
+    filled = np.where(ok[:, None], focus, 0.0)
+    kern = np.ones(w)
+    num = np.stack([np.convolve(filled[:, i], kern, mode="same") for i in range(3)], axis=1)
+    den = np.convolve(ok.astype(float), kern, mode="same")
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = num / den[:, None]
+    out[den == 0] = np.nan
+    return out
