@@ -48,8 +48,8 @@ def register_kind(kind: Kind) -> Kind:
 for _k in [
     Kind("score", Score, "Score (MusicXML, MIDI or PIG)", None, wio.read_score),
     Kind("audio", Recording, "Studio audio (WAV)", None, wio.read_audio, wio.write_audio),
-    Kind("raw_capture", Capture, "Raw capture (unlabelled C3D)", None, wio.read_c3d, wio.write_c3d),
-    Kind("system_capture", Capture, "System-labelled capture (C3D)", None, wio.read_c3d, wio.write_c3d),
+    Kind("raw_capture", Capture, "Raw capture (unlabelled C3D, TRC or TSV)", None, wio.read_capture, wio.write_c3d),
+    Kind("system_capture", Capture, "System-labelled capture (C3D, TRC or TSV)", None, wio.read_capture, wio.write_c3d),
     Kind("markerset", MarkerSet, "Marker-set model (TOML)", None, wio.read_markerset, wio.write_markerset),
     Kind("onsets", Onsets, "Onsets", "out/onsets.csv", wio.read_onsets, wio.write_onsets),
     Kind("fingering", Fingering, "Fingering (PIG)", "out/fingering.txt", wio.read_pig, wio.write_pig),

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from workbench.errors import InputError
-from workbench.io import read_c3d, read_markerset, write_c3d, write_markerset
+from workbench.io import read_capture, read_markerset, write_c3d, write_markerset
 
 
 def _check_output(out: str | Path, *inputs: str | Path) -> Path:
@@ -30,10 +30,16 @@ def run_model_from(args) -> int:
     from .learn import learn_model
 
     out = _check_output(args.output, args.capture)
-    cap = read_c3d(args.capture)
-    ms = learn_model(cap, _frames(args.frames, args.capture), name=Path(args.capture).stem)
+    cap = read_capture(args.capture)
+    learned: dict = {}
+    ms = learn_model(cap, _frames(args.frames, args.capture), name=Path(args.capture).stem, report=learned)
     write_markerset(out, ms)
     print(f"{out}: {len(ms.markers)} markers, {len(ms.links)} links, {len(ms.clusters)} rigid clusters")
+    late = learned.get("late_markers", {})
+    if late:
+        a, b = learned["frames"]
+        spans = ", ".join(f"{n} {s}:{e}" for n, (s, e) in sorted(late.items(), key=lambda kv: kv[1]))
+        print(f"  not seen in frames {a}:{b}, learned from their first frames: {spans}")
     return 0
 
 
@@ -45,7 +51,7 @@ def run_label(args) -> int:
     if report:
         _check_output(report, args.capture, args.model)
     ms = read_markerset(args.model)
-    cap = read_c3d(args.capture)
+    cap = read_capture(args.capture)
     kind = "raw_capture" if cap.is_raw else "system_capture"
     try:
         result = run_stage_on("labeller", {"markerset": ms, kind: cap})

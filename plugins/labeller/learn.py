@@ -35,11 +35,32 @@ from .graph import KEY_DIP_MM, anchors, kabsch, kabsch_batch
 MAX_FRAMES = 6000
 
 
+def calibration_frames(present: np.ndarray, a: int, b: int) -> tuple[np.ndarray, dict[int, tuple[int, int]]]:
+    """The frames a model is learned from: `a:b`, and for every marker never seen there
+    the same number of frames from its first appearance after (or before) that range —
+    a marker occluded through the calibration frames is still part of the marker set.
+    Returns (sorted frame indices, {marker: (first, end) of its own frames})."""
+    n = b - a
+    take = [np.arange(a, b)]
+    late: dict[int, tuple[int, int]] = {}
+    F = present.shape[0]
+    for m in np.flatnonzero(~present[a:b].any(axis=0)):
+        f = np.flatnonzero(present[:, m])
+        f0 = int(f[f >= b][0]) if (f >= b).any() else int(f[0])
+        span = (f0, min(F, f0 + n))
+        late[int(m)] = span
+        take.append(np.arange(*span))
+    return np.unique(np.concatenate(take)), late
+
+
 def learn_model(cap: Capture, frames: tuple[int, int] | None = None, link_mm: float = 6.0,
                 link_rel: float = 0.06, rigid_std_mm: float = 0.35, name: str = "",
                 local_links: int = 3, local_rel: float = 0.3, local_mm: float = 15.0,
-                min_links: int = 2, wide_rel: float = 0.7, wide_mm: float = 150.0) -> MarkerSet:
-    """A `MarkerSet` learned from a labelled capture (see module docstring)."""
+                min_links: int = 2, wide_rel: float = 0.7, wide_mm: float = 150.0,
+                report: dict | None = None) -> MarkerSet:
+    """A `MarkerSet` learned from a labelled capture (see module docstring). Markers
+    never seen in `frames` are learned from their own first frames (`calibration_frames`);
+    `report`, when given, receives the frames used (`frames`, `late_markers`)."""
     src = cap.source or None
     names = [n for n in cap.names if not n.startswith("*")]
     if not names:
@@ -49,24 +70,36 @@ def learn_model(cap: Capture, frames: tuple[int, int] | None = None, link_mm: fl
     if cap.rate <= 0 or not np.isfinite(cap.rate):
         raise InputError(src, f"frame rate {cap.rate} is not positive")
     sel = cap.select(names)
+    whole = sel.present
+    if not whole.any():
+        raise InputError(src, "every frame of the capture is empty (all NaN)")
+    never = [n for n, k in zip(names, whole.sum(axis=0)) if k == 0]
+    if never:
+        raise InputError(src, f"markers never seen in the capture: {', '.join(never[:5])}"
+                              + (f" and {len(never) - 5} more" if len(never) > 5 else ""))
     if frames is not None:
         a, b = frames
         if not (0 <= a < b <= sel.n_frames):
             raise InputError(src, f"--frames {a}:{b} is outside the capture's 0:{sel.n_frames}")
-        sel = sel.frames(a, b)
-    P = sel.positions
-    pres = sel.present
-    if not pres.any():
-        raise InputError(src, "every frame of the capture is empty (all NaN)")
-    empty = [n for n, k in zip(names, pres.sum(axis=0)) if k == 0]
-    if empty:
-        raise InputError(src, f"markers never seen in the capture: {', '.join(empty[:5])}")
+    else:
+        a, b = 0, sel.n_frames
+    take, late = calibration_frames(whole, a, b)
+    if report is not None:
+        report["frames"] = (a, b)
+        report["late_markers"] = {names[m]: span for m, span in late.items()}
+    P = sel.positions[take]
+    pres = whole[take]
+    # consecutive rows of P that are not consecutive frames (a late marker's own frames
+    # follow the calibration range): no velocity across them
+    joins = np.flatnonzero(np.diff(take) != 1)
     M = len(names)
     is_key = np.array([n.upper().startswith("KEY_") for n in names], dtype=bool)
     stride = max(1, P.shape[0] // MAX_FRAMES)
     Q = P[::stride]
     # per-marker noise from second differences (robust to the motion itself)
-    d2 = Q[2:] - 2 * Q[1:-1] + Q[:-2] if stride == 1 else P[2:] - 2 * P[1:-1] + P[:-2]
+    d2 = P[2:] - 2 * P[1:-1] + P[:-2]
+    if len(joins):
+        d2[np.clip(np.concatenate([joins - 1, joins]), 0, max(len(d2) - 1, 0))] = np.nan
     mad = np.nanmedian(np.abs(d2 - np.nanmedian(d2, axis=0)), axis=(0, 2)) if len(d2) else np.zeros(M)
     noise = np.nan_to_num(1.4826 * mad / np.sqrt(6.0), nan=0.5)
     # pair statistics
@@ -91,7 +124,10 @@ def learn_model(cap: Capture, frames: tuple[int, int] | None = None, link_mm: fl
             std[k0:k0 + 256] = np.nanstd(d, axis=0)
         count[k0:k0 + 256] = (~np.isnan(d)).sum(axis=0)
     # (no pair with a key marker: see below)
-    enough = (count >= max(10, 0.2 * Q.shape[0])) & ~(is_key[iu] | is_key[ju])
+    # (a pair counts when seen together in a fifth of the frames where the rarer of the
+    # two is seen: a late marker's frames are a fraction of all the frames learned from)
+    seen = (~np.isnan(Q).any(axis=2)).sum(axis=0)
+    enough = (count >= np.maximum(10, 0.2 * np.minimum(seen[iu], seen[ju]))) & ~(is_key[iu] | is_key[ju])
     rel = np.where(enough & (med > 0), rng_ / np.maximum(med, 1e-9), np.inf)
     stable = enough & (((rng_ <= link_mm) & (rel <= 0.3)) | ((rel <= link_rel) & (rng_ <= 3 * link_mm)))
     # spanning tree over relative range: no marker left without a link if one is usable
@@ -180,6 +216,7 @@ def learn_model(cap: Capture, frames: tuple[int, int] | None = None, link_mm: fl
     reference = _mean_pose(P, pres, clusters, anc)
     # speed limits
     v = np.linalg.norm(np.diff(P, axis=0), axis=2) * sel.rate
+    v[joins] = np.nan
     with np.errstate(all="ignore"):
         q = np.nanquantile(v, 0.999, axis=0) if len(v) else np.zeros(M)
     q = np.nan_to_num(q, nan=1000.0)
