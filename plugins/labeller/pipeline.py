@@ -25,6 +25,9 @@ from workbench.model import Capture, MarkerSet
 from workbench.stages import Problem
 
 from .fill import FillParams, fill_gaps
+from .nfill import NFillParams
+from .nlabel import first_frame, fills_of, label_neighbours
+from .ntrack import NTrackParams
 from .graph import ModelArrays, model_arrays
 from .init import identify, recover_clusters
 from .segments import SegmentParams, _used, relabel_segments
@@ -46,6 +49,11 @@ class LabelParams:
     both_ways: bool = True
     snap_mm: float = 4.0            # a filled point this near a point no marker took takes it
     repair: bool = True
+    # "neighbours": the neighbour tracker and fill (nlabel.py), for any marker set;
+    # "model": the link-and-cluster tracker, segment relabelling, swap repair and fill
+    method: str = "neighbours"
+    ntrack: NTrackParams = field(default_factory=NTrackParams)
+    nfill: NFillParams = field(default_factory=NFillParams)
 
 
 @dataclass
@@ -55,6 +63,7 @@ class LabelOutcome:
     problems: list[Problem]
     slot: np.ndarray          # frames × markers: column of the input capture, -1 none
     model: ModelArrays
+    fill_error: np.ndarray | None = None   # frames × markers: a filled point's error estimate (mm)
 
 
 def check_inputs(cap: Capture, ms: MarkerSet, path: str | None = None,
@@ -191,6 +200,8 @@ def _label(cap: Capture, ms: MarkerSet, params: LabelParams | None, progress, pa
     ma = model_arrays(ms)
     pts, npts, order, hint = compact_points(cap.positions, hint_ids)
     rate = float(cap.rate)
+    if params.method == "neighbours":
+        return _label_neighbours(cap, ms, ma, pts, npts, order, hint_ids, params, path, t0)
     f0, slot0 = _first_frame(ma, pts, npts, rate, params.init_search_s)
     if (slot0 >= 0).sum() < min(3, ma.n):
         raise InputError(path or cap.source or None,
@@ -252,6 +263,46 @@ def _label(cap: Capture, ms: MarkerSet, params: LabelParams | None, progress, pa
     report["links_from_reference"] = int(len(ma.la) - len(ms.links))
     report["relabel_s"] = float(t_relabel)
     return LabelOutcome(out, report, problems, slot_in, ma)
+
+
+def _label_neighbours(cap: Capture, ms: MarkerSet, ma: ModelArrays, pts, npts, order, hint_ids,
+                      params: LabelParams, path: str | None, t0: float) -> LabelOutcome:
+    """`label_capture` by the neighbour method (nlabel.py)."""
+    rate = float(cap.rate)
+    f0, slot0 = first_frame(ma, pts, npts, rate, params.init_search_s)
+    if (slot0 >= 0).sum() < min(3, ma.n):
+        raise InputError(path or cap.source or None,
+                         "no model marker could be identified in the capture's first frames: "
+                         "does the model belong to this capture?")
+    slot_c, pos, filled_pos, filled, est, kind = label_neighbours(ma, pts, npts, rate, f0, slot0, params.ntrack,
+                                                                  params.nfill)
+    t_track = time.perf_counter() - t0
+    slot_in = np.where(slot_c >= 0, np.take_along_axis(order, np.maximum(slot_c, 0), axis=1), -1)
+    fills = fills_of(kind, list(ma.names))
+    if params.snap_mm > 0 and filled.any():
+        filled_pos, filled, slot_in, fills = snap_fills(cap.positions, filled_pos, filled, slot_in, fills,
+                                                        ma.names, params.snap_mm)
+    est = np.where(filled, est, np.nan)
+    measured = ~np.isnan(filled_pos).any(axis=2) & ~filled
+    left = np.isnan(filled_pos).any(axis=2)
+    gaps = [{"marker": ma.names[m], "start": a, "end": b, "why": "no neighbour and no end of the gap seen"}
+            for m in range(ma.n) for a, b in true_runs(left[:, m])]
+    solve_s = time.perf_counter() - t0
+    residuals = np.full(measured.shape, np.nan)
+    if cap.residuals is not None:
+        r_in = np.take_along_axis(cap.residuals, np.maximum(slot_in, 0), axis=1)
+        residuals = np.where(measured, np.where(np.isfinite(r_in) & (r_in > 0), r_in, 1.0), np.nan)
+    residuals[filled] = 0.0
+    out = Capture(filled_pos, list(ma.names), rate, filled=filled, residuals=residuals,
+                  first_frame=cap.first_frame, source=cap.source,
+                  meta={"labeller": {"model": ms.name, "method": "neighbours"}})
+    report, problems = _report(cap, ma, out, measured, slot_in, hint_ids, fills, gaps, [], npts,
+                               solve_s, t_track, 0, f0)
+    report["method"] = "neighbours"
+    fe = est[filled]
+    report["fill_error_mm"] = {"mean": float(fe.mean()) if fe.size else 0.0,
+                               "max": float(fe.max()) if fe.size else 0.0}
+    return LabelOutcome(out, report, problems, slot_in, ma, est)
 
 
 def _off_key(ma: ModelArrays, pos: np.ndarray, travel: float, slack: float) -> np.ndarray:

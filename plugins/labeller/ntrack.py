@@ -1,0 +1,366 @@
+"""Neighbour tracker: motion prediction, one global assignment, local-rigidity checks.
+
+The labeller's tracker for captures of any marker set (the default method). Per frame:
+
+1. **motion pass** — markers seen in the previous frame are predicted by constant
+   velocity; each is a candidate for the points within `gate_mm` (+ a share of its
+   speed) of its prediction; one assignment for all (the Hungarian method on the gate
+   graph's non-trivial part; uncontested pairs are taken directly) with a "missing"
+   option at the gate's cost;
+2. **rigidity check** — every marker so placed is predicted again from its neighbours
+   (neighbours.py) placed this frame: a rigid fit of their configuration in the
+   marker's template (the last frame where it and ≥ 3 of them were seen) onto their
+   places now. A point farther than `check_mm` from that prediction is a ghost or a
+   neighbour's point: it is given back;
+3. **re-acquisition** — markers not placed (missing, lost, never found, or given
+   back) are predicted from their neighbours the same way (for a marker never seen,
+   the template is the model's reference pose) and compete for the free points within
+   `nb_gate_mm` (+ `nb_grow_mm` per frame missing, up to `nb_max_mm`); with no
+   neighbour placed, a marker coasts at its last place with a gate growing by
+   `coast_grow_mm` per frame;
+4. templates of markers placed with ≥ 3 placed neighbours are renewed.
+
+The kernel stops at a frame where most markers are lost (a whole body out of sight
+or moved far while hidden): the caller identifies that frame afresh from the model
+(init.py) and the kernel goes on from the markers it found.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba as nb
+import numpy as np
+
+from .graph import rigid_fit
+from .track import BIG, _assign
+
+NEVER = -(10 ** 9)      # last frame seen of a marker never seen
+OUTLIER_MM = 3.0        # a neighbour this far (+ 2 × rms) off the rigid fit is left out of it
+
+
+@dataclass
+class NTrackParams:
+    gate_mm: float = 20.0        # motion-pass radius around a constant-velocity prediction
+    gate_speed: float = 0.5      # … plus this share of the marker's motion in the last frame
+    check_mm: float = 10.0       # a point this far from its neighbours' prediction is given back …
+    smooth_mm: float = 6.0       # … unless it lies this near its own motion's prediction
+    nb_gate_mm: float = 12.0     # re-acquisition radius around the neighbours' prediction
+    nb_grow_mm: float = 0.5      # … growing by this per frame missing
+    nb_max_mm: float = 40.0      # … up to this
+    coast_grow_mm: float = 2.0   # radius growth per frame of a marker with no neighbour placed
+    coast_max_mm: float = 80.0
+    lost_share: float = 0.5      # share of markers lost for `lost_frames` that calls for re-identification
+    lost_frames: int = 10
+    reid_every: int = 30         # frames between re-identifications
+
+
+@nb.njit(cache=True)
+def _residuals(R, t, src, dst, w):
+    """(rms residual, largest residual, its row) of a rigid fit over rows with w > 0."""
+    s = 0.0
+    n = 0
+    worst = -1.0
+    kw = -1
+    for k in range(src.shape[0]):
+        if w[k] > 0:
+            e2 = 0.0
+            for i in range(3):
+                e = R[i, 0] * src[k, 0] + R[i, 1] * src[k, 1] + R[i, 2] * src[k, 2] + t[i] - dst[k, i]
+                e2 += e * e
+            s += e2
+            n += 1
+            if e2 > worst:
+                worst = e2
+                kw = k
+    return np.sqrt(s / max(n, 1)), np.sqrt(max(worst, 0.0)), kw
+
+
+@nb.njit(cache=True)
+def nb_predict(m, nbr, tmpl_self, tmpl_nb, tmpl_ok, cur, cur_ok, out):
+    """Marker m's place from its neighbours placed in `cur` (flagged by cur_ok): its
+    template carried by the rigid fit of the template's neighbours onto their places
+    (a translation with fewer than 3, or collinear ones). Writes `out`; returns
+    (number of neighbours used, rms residual of the fit in mm)."""
+    K = nbr.shape[1]
+    src = np.zeros((K, 3))
+    dst = np.zeros((K, 3))
+    w = np.zeros(K)
+    n = 0
+    for k in range(K):
+        o = nbr[m, k]
+        if o >= 0 and tmpl_ok[m, k] and cur_ok[o]:
+            for i in range(3):
+                src[k, i] = tmpl_nb[m, k, i]
+                dst[k, i] = cur[o, i]
+            w[k] = 1.0
+            n += 1
+    if n == 0:
+        return 0, 0.0
+    if n >= 3:
+        R, t, ok = rigid_fit(src, dst, w)
+        if ok:
+            res, worst, kw = _residuals(R, t, src, dst, w)
+            while n >= 4 and worst > OUTLIER_MM + 2.0 * res:
+                # a neighbour that moved against the others: left out, fitted again
+                w[kw] = 0.0
+                R2, t2, ok2 = rigid_fit(src, dst, w)
+                if not ok2:
+                    w[kw] = 1.0
+                    break
+                R, t = R2, t2
+                res, worst, kw = _residuals(R, t, src, dst, w)
+                n -= 1
+            for i in range(3):
+                out[i] = R[i, 0] * tmpl_self[m, 0] + R[i, 1] * tmpl_self[m, 1] + R[i, 2] * tmpl_self[m, 2] + t[i]
+            return n, res
+    d = np.zeros(3)
+    for k in range(K):
+        if w[k] > 0:
+            for i in range(3):
+                d[i] += dst[k, i] - src[k, i]
+    for i in range(3):
+        out[i] = tmpl_self[m, i] + d[i] / n
+    return n, 0.0
+
+
+@nb.njit(cache=True)
+def _solve(rows, nr, pred, rad, pts_f, npts_f, free, sol_p):
+    """Assign markers rows[:nr] (predictions pred[m], radii rad[m]) to free points:
+    uncontested pairs directly, the rest by one Hungarian solve. Writes sol_p[m]
+    (point or -1) and marks taken points not free."""
+    S = npts_f
+    cand_r = np.zeros(nr, dtype=np.int64)
+    cand_c = np.zeros(S, dtype=np.int64)
+    only = np.full(nr, -1, dtype=np.int64)
+    D = np.full((nr, S), BIG)
+    for a in range(nr):
+        m = rows[a]
+        sol_p[m] = -1
+        r2 = rad[m] * rad[m]
+        for p in range(S):
+            if not free[p]:
+                continue
+            dx = pts_f[p, 0] - pred[m, 0]
+            dy = pts_f[p, 1] - pred[m, 1]
+            dz = pts_f[p, 2] - pred[m, 2]
+            d2 = dx * dx + dy * dy + dz * dz
+            if d2 <= r2:
+                D[a, p] = d2 / r2
+                cand_r[a] += 1
+                cand_c[p] += 1
+                only[a] = p
+    hr = np.zeros(nr, dtype=np.int64)
+    nh = 0
+    for a in range(nr):
+        if cand_r[a] == 0:
+            continue
+        if cand_r[a] == 1 and cand_c[only[a]] == 1:
+            sol_p[rows[a]] = only[a]
+        else:
+            hr[nh] = a
+            nh += 1
+    for a in range(nr):
+        if sol_p[rows[a]] >= 0:
+            free[sol_p[rows[a]]] = False
+    if nh == 0:
+        return
+    cols = np.zeros(S, dtype=np.int64)
+    nc = 0
+    for p in range(S):
+        if free[p] and cand_c[p] > 0:
+            use = False
+            for h in range(nh):
+                if D[hr[h], p] < BIG:
+                    use = True
+                    break
+            if use:
+                cols[nc] = p
+                nc += 1
+    cost = np.full((nh, nc), BIG)
+    rr = np.zeros(nh, dtype=np.int64)
+    for h in range(nh):
+        rr[h] = hr[h]
+        for c in range(nc):
+            cost[h, c] = D[hr[h], cols[c]]
+    sr = np.zeros(nh, dtype=np.int64)
+    sc = np.zeros(nh, dtype=np.int64)
+    k = _assign(cost, nh, nc, 1.0, rr, cols[:nc], sr, sc)
+    for i in range(k):
+        sol_p[rows[sr[i]]] = sc[i]
+        free[sc[i]] = False
+
+
+@nb.njit(cache=True, nogil=True)
+def run(f_a, f_b, pts, npts, out_slot, nbr, x_last, vel, last_f, tmpl_self, tmpl_nb, tmpl_ok, prm, reid_last):
+    """Track frames f_a..f_b-1 (state arrays updated in place). Returns the frame to
+    re-identify (the caller then calls again from it), or f_b when done."""
+    M = x_last.shape[0]
+    K = nbr.shape[1]
+    gate, gspeed, check, nbg, nbgrow, nbmax, cgrow, cmax, lshare, lframes, reid_every, smooth = (
+        prm[0], prm[1], prm[2], prm[3], prm[4], prm[5], prm[6], prm[7], prm[8], prm[9], prm[10], prm[11])
+    S = pts.shape[1]
+    pred = np.zeros((M, 3))
+    rad = np.zeros(M)
+    cur = np.zeros((M, 3))
+    cur_ok = np.zeros(M, dtype=np.bool_)
+    sol = np.full(M, -1, dtype=np.int64)
+    rows = np.zeros(M, dtype=np.int64)
+    free = np.zeros(S, dtype=np.bool_)
+    tmp = np.zeros(3)
+    for f in range(f_a, f_b):
+        n = npts[f]
+        pts_f = pts[f]
+        # lost markers: re-identify?
+        if f - reid_last[0] >= reid_every:
+            lost = 0
+            for m in range(M):
+                if f - last_f[m] > lframes:
+                    lost += 1
+            if lost >= lshare * M and f > f_a:
+                reid_last[0] = f
+                return f
+        for p in range(S):
+            free[p] = p < n
+        for m in range(M):
+            cur_ok[m] = False
+            out_slot[f, m] = -1
+        # 1. motion pass
+        nr = 0
+        for m in range(M):
+            if last_f[m] == f - 1:
+                sp = 0.0
+                for i in range(3):
+                    pred[m, i] = x_last[m, i] + vel[m, i]
+                    sp += vel[m, i] * vel[m, i]
+                rad[m] = gate + gspeed * np.sqrt(sp)
+                rows[nr] = m
+                nr += 1
+        _solve(rows, nr, pred, rad, pts_f, n, free, sol)
+        for a in range(nr):
+            m = rows[a]
+            if sol[m] >= 0:
+                cur_ok[m] = True
+                for i in range(3):
+                    cur[m, i] = pts_f[sol[m], i]
+        # 2. rigidity check against the neighbours placed
+        for a in range(nr):
+            m = rows[a]
+            if not cur_ok[m]:
+                continue
+            cur_ok[m] = False
+            k, res = nb_predict(m, nbr, tmpl_self, tmpl_nb, tmpl_ok, cur, cur_ok, tmp)
+            cur_ok[m] = True
+            if k >= 3:
+                d2 = 0.0
+                dm2 = 0.0
+                for i in range(3):
+                    d2 += (cur[m, i] - tmp[i]) ** 2
+                    dm2 += (cur[m, i] - pred[m, i]) ** 2
+                if d2 > (check + res) ** 2 and dm2 > smooth * smooth:
+                    cur_ok[m] = False
+        for a in range(nr):
+            m = rows[a]
+            if sol[m] >= 0 and not cur_ok[m]:
+                free[sol[m]] = True
+                sol[m] = -1
+        # 3. re-acquisition from the neighbours (or coasting)
+        nr = 0
+        for m in range(M):
+            if cur_ok[m]:
+                continue
+            gap = f - last_f[m]
+            k, res = nb_predict(m, nbr, tmpl_self, tmpl_nb, tmpl_ok, cur, cur_ok, tmp)
+            if k > 0:
+                for i in range(3):
+                    pred[m, i] = tmp[i]
+                rad[m] = min(nbg + nbgrow * min(gap, 1000), nbmax) + res
+                if k < 3:
+                    rad[m] = min(rad[m] * 1.5, nbmax)
+            elif last_f[m] > NEVER:
+                for i in range(3):
+                    pred[m, i] = x_last[m, i]
+                rad[m] = min(gate + cgrow * gap, cmax)
+            else:
+                continue
+            rows[nr] = m
+            nr += 1
+        _solve(rows, nr, pred, rad, pts_f, n, free, sol)
+        for a in range(nr):
+            m = rows[a]
+            if sol[m] >= 0:
+                cur_ok[m] = True
+                for i in range(3):
+                    cur[m, i] = pts_f[sol[m], i]
+        # 4. state and templates
+        for m in range(M):
+            if not cur_ok[m]:
+                continue
+            out_slot[f, m] = sol[m]
+            for i in range(3):
+                vel[m, i] = cur[m, i] - x_last[m, i] if last_f[m] == f - 1 else 0.0
+                x_last[m, i] = cur[m, i]
+            last_f[m] = f
+            cnt = 0
+            for k in range(K):
+                o = nbr[m, k]
+                if o >= 0 and cur_ok[o]:
+                    cnt += 1
+            if cnt >= 3:
+                for i in range(3):
+                    tmpl_self[m, i] = cur[m, i]
+                for k in range(K):
+                    o = nbr[m, k]
+                    ok = o >= 0 and cur_ok[o]
+                    tmpl_ok[m, k] = ok
+                    if ok:
+                        for i in range(3):
+                            tmpl_nb[m, k, i] = cur[o, i]
+    return f_b
+
+
+class NeighbourTracker:
+    """State of one tracking pass over compacted points (see module docstring)."""
+
+    def __init__(self, pts: np.ndarray, npts: np.ndarray, nbr: np.ndarray, reference: np.ndarray,
+                 params: NTrackParams | None = None) -> None:
+        self.p = params or NTrackParams()
+        self.pts, self.npts, self.nbr = pts, npts, np.ascontiguousarray(nbr, dtype=np.int64)
+        F = pts.shape[0]
+        M = len(nbr)
+        self.slot = np.full((F, M), -1, dtype=np.int64)
+        self.x_last = np.zeros((M, 3))
+        self.vel = np.zeros((M, 3))
+        self.last_f = np.full(M, NEVER, dtype=np.int64)
+        ref = np.nan_to_num(reference)
+        ref_ok = ~np.isnan(reference).any(axis=1)
+        self.tmpl_self = ref.copy()
+        self.tmpl_nb = np.ascontiguousarray(ref[np.maximum(self.nbr, 0)])
+        self.tmpl_ok = (self.nbr >= 0) & ref_ok[np.maximum(self.nbr, 0)] & ref_ok[:, None]
+        p = self.p
+        self.prm = np.array([p.gate_mm, p.gate_speed, p.check_mm, p.nb_gate_mm, p.nb_grow_mm, p.nb_max_mm,
+                             p.coast_grow_mm, p.coast_max_mm, p.lost_share, p.lost_frames, p.reid_every,
+                             p.smooth_mm], float)
+        self.reid_last = np.array([-10 ** 9], dtype=np.int64)
+
+    def seed(self, f: int, slots: np.ndarray, only_lost: bool = False) -> None:
+        """Markers found at frame f (slots: marker → point, -1 none) become tracked from
+        there (as if seen in frame f-1 at that point, at rest)."""
+        for m in np.flatnonzero(slots >= 0):
+            if only_lost and self.last_f[m] >= f - self.p.lost_frames:
+                continue
+            self.x_last[m] = self.pts[f, slots[m]]
+            self.vel[m] = 0.0
+            self.last_f[m] = f - 1
+
+    def run(self, f_a: int, f_b: int, reidentify=None) -> np.ndarray:
+        """Track frames f_a..f_b-1; `reidentify(f)` → marker slots at f (or None)."""
+        f = f_a
+        while f < f_b:
+            f = run(f, f_b, self.pts, self.npts, self.slot, self.nbr, self.x_last, self.vel, self.last_f,
+                    self.tmpl_self, self.tmpl_nb, self.tmpl_ok, self.prm, self.reid_last)
+            if f < f_b and reidentify is not None:
+                s = reidentify(f)
+                if s is not None:
+                    self.seed(f, s, only_lost=True)
+        return self.slot
