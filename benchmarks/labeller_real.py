@@ -172,8 +172,10 @@ def run_capture(folder: Path, quick: bool) -> dict:
     fl = row["fill"]
     print(f"  model 0:200     : {len(ms.markers)} markers, {len(ms.links)} links, {len(ms.clusters)} clusters "
           f"({t_model:.1f} s)")
+    sc = res.report.get("method_scores", {})
     print(f"  ours raw        : accuracy {row['raw'] * 100:6.2f}%   {row['fps']:7.0f} frames/s "
-          f"({row['speed']:.2f}× the naive tracker's speed)")
+          f"({row['speed']:.2f}× the naive tracker's speed), method {res.report.get('method', 'model')}"
+          + ("" if not sc else " (links kept: " + ", ".join(f"{k} {v * 100:.1f}%" for k, v in sc.items()) + ")"))
     print(f"  ours labelled   : accuracy {row['err'] * 100:6.2f}%   swaps repaired {row['swaps'][0]}/{row['swaps'][1]}")
     print(f"  fill ≤{MAX_DROPOUT} f      : filled {fl['share'] * 100:5.1f}%  mean {fl['mean']:6.2f} mm  "
           f"p95 {fl['p95']:6.2f} mm  estimate Spearman {fl['rho']:.2f}")

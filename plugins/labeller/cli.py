@@ -63,5 +63,6 @@ def run_label(args) -> int:
     write_report(report, result.report)
     r = result.report
     print(f"{out}: {r['frames']} frames, {r['markers']} markers, labelled {r['labelled_share'] * 100:.1f}%, "
-          f"{len(r['filled'])} fills, {len(r['swaps_fixed'])} swaps fixed, {r['solve_s']:.2f} s")
+          f"{len(r['filled'])} fills, {len(r['swaps_fixed'])} swaps fixed, {r['solve_s']:.2f} s"
+          + (f" (method: {r['method']})" if "method" in r else ""))
     return 0

@@ -65,9 +65,9 @@ def neighbour_table(ma: ModelArrays, k: int = N_NEIGHBOURS, length_weight: float
 # pair statistics of a labelled take: at most this many frames are sampled
 TAKE_FRAMES = 1500
 TAKE_SLACK_MM = 2.0
-# the range of a pair's distance over the take: these quantiles (a pair that parts for a
-# few frames only, a sprinter's foot leaving the block, is no rigid pair)
-TAKE_Q = 0.02
+# the range of a pair's distance over the take: this many standard deviations (a pair
+# that parts for a few frames only, a sprinter's foot leaving the block, is no rigid pair)
+TAKE_SPREAD = 4.0
 # a pair counts when both are seen in this share of the sampled frames
 TAKE_MIN_SHARE = 0.2
 
@@ -75,8 +75,8 @@ TAKE_MIN_SHARE = 0.2
 def take_neighbour_table(pos: np.ndarray, fallback: np.ndarray, k: int = N_NEIGHBOURS,
                          length_weight: float = 0.01) -> np.ndarray:
     """markers × k neighbours learned from a labelled take itself (frames × markers × 3,
-    NaN unseen): each marker's partners whose distance varied least over the take (its
-    2–98 % range, plus `length_weight` of the distance) — the model's calibration
+    NaN unseen): each marker's partners whose distance varied least over the take (4 standard
+    deviations of it, plus `length_weight` of the distance) — the model's calibration
     frames see a few poses only (a sprinter in the blocks is as still as the blocks),
     the tracked take sees them all. Markers seen too rarely keep `fallback`'s row."""
     F, M, _ = pos.shape
@@ -88,9 +88,11 @@ def take_neighbour_table(pos: np.ndarray, fallback: np.ndarray, k: int = N_NEIGH
             if seen[:, m].sum() < 10:
                 continue
             d = np.linalg.norm(Q - Q[:, m:m + 1], axis=2)
-            lo, med, hi = np.nanquantile(d, [TAKE_Q, 0.5, 1.0 - TAKE_Q], axis=0)
+            # (4 standard deviations: a quantile range costs ten times as much)
+            spread = TAKE_SPREAD * np.nanstd(d, axis=0)
+            med = np.nanmean(d, axis=0)
             both = (seen & seen[:, m:m + 1]).sum(axis=0)
-            score = (hi - lo) + length_weight * med
+            score = spread + length_weight * med
             score[(both < TAKE_MIN_SHARE * seen[:, m].sum()) | (np.arange(M) == m)] = np.inf
             score[~np.isfinite(score)] = np.inf
             best = [int(o) for o in np.argsort(score)[:k] if np.isfinite(score[o])]
@@ -103,3 +105,20 @@ def take_neighbour_table(pos: np.ndarray, fallback: np.ndarray, k: int = N_NEIGH
             out[m] = -1
             out[m, :len(best)] = best
     return out
+
+
+def neighbour_links(ma: ModelArrays, nbr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(length, tolerance) of the model's link to each neighbour in `nbr` (0, 0 where the
+    model has no link between them)."""
+    L = np.zeros(nbr.shape)
+    T = np.zeros(nbr.shape)
+    look = {}
+    for k in range(len(ma.la)):
+        look[(int(ma.la[k]), int(ma.lb[k]))] = k
+        look[(int(ma.lb[k]), int(ma.la[k]))] = k
+    for m in range(nbr.shape[0]):
+        for j, o in enumerate(nbr[m]):
+            k = look.get((m, int(o)))
+            if o >= 0 and k is not None:
+                L[m, j], T[m, j] = ma.llen[k], ma.ltol[k]
+    return L, T

@@ -18,7 +18,7 @@ from workbench.model.capture import true_runs
 
 from .graph import ModelArrays, rigid_fit
 from .init import identify
-from .neighbours import neighbour_table, take_neighbour_table
+from .neighbours import neighbour_links, neighbour_table, take_neighbour_table
 from .nfill import KINDS, NFillParams, fill_neighbours
 from .ntrack import NeighbourTracker, NTrackParams
 from .segments import _used
@@ -28,6 +28,10 @@ from .track import positions_of
 MATCH_ITERS = 12
 MATCH_START_MM = 150.0       # first inlier radius (the model and the take share a world frame or not)
 MATCH_END_MM = 15.0          # last inlier radius
+# the registration's count of markers found is weighed up by this against the model's
+# identification: where both find about as many, the registration (every marker within
+# MATCH_END_MM of the reference pose placed rigidly) is the safer of the two
+REGISTRATION_PREF = 1.25
 
 
 def match_reference(ref: np.ndarray, P: np.ndarray, iters: int = MATCH_ITERS, start_mm: float = MATCH_START_MM,
@@ -78,8 +82,8 @@ def first_frame(ma: ModelArrays, pts: np.ndarray, npts: np.ndarray, rate: float,
         if npts[f] < 3:
             continue
         P = pts[f, : npts[f]]
-        for slot in (identify(ma, P), match_reference(ma.reference, P)):
-            n = int((slot >= 0).sum())
+        for slot, weight in ((identify(ma, P), 1.0), (match_reference(ma.reference, P), REGISTRATION_PREF)):
+            n = int((slot >= 0).sum()) * weight
             if n > best[0]:
                 best = (n, f, slot)
         if best[0] >= enough * ma.n:
@@ -100,6 +104,7 @@ def track_both_ways(ma: ModelArrays, pts: np.ndarray, npts: np.ndarray, f0: int,
     """frames × markers slots (-1 none): forward from f0, backward to the start, and a
     backward pass from the end merged in (module docstring)."""
     F = len(npts)
+    nl, nt = neighbour_links(ma, nbr)
 
     def reid_for(P_all, n_all):
         def reid(f):
@@ -107,18 +112,18 @@ def track_both_ways(ma: ModelArrays, pts: np.ndarray, npts: np.ndarray, f0: int,
             return s if (s >= 0).sum() >= 3 else None
         return reid
 
-    fw = NeighbourTracker(pts, npts, nbr, ma.reference, params)
+    fw = NeighbourTracker(pts, npts, nbr, ma.reference, params, nl, nt)
     fw.seed(f0, slot0)
     slot = fw.run(f0, F, reid_for(pts, npts))
     if f0 > 0:
         rp, rn = pts[f0::-1].copy(), npts[f0::-1].copy()
-        bw = NeighbourTracker(rp, rn, nbr, ma.reference, params)
+        bw = NeighbourTracker(rp, rn, nbr, ma.reference, params, nl, nt)
         bw.seed(0, slot0)
         bslot = bw.run(0, len(rn), reid_for(rp, rn))
         slot[:f0] = bslot[::-1][:f0]
     if backward and F > 2:
         rp, rn = pts[::-1].copy(), npts[::-1].copy()
-        bw = NeighbourTracker(rp, rn, nbr, ma.reference, params)
+        bw = NeighbourTracker(rp, rn, nbr, ma.reference, params, nl, nt)
         bw.seed(0, slot[F - 1])
         bslot = bw.run(0, F, reid_for(rp, rn))[::-1]
         _merge(slot, np.ascontiguousarray(bslot), pts.shape[1])

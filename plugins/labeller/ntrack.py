@@ -18,7 +18,9 @@ The labeller's tracker for captures of any marker set (the default method). Per 
    `nb_gate_mm` (+ `nb_grow_mm` per frame missing, up to `nb_max_mm`); with no
    neighbour placed, a marker coasts at its last place with a gate growing by
    `coast_grow_mm` per frame;
-4. templates of markers placed with ≥ 3 placed neighbours are renewed.
+4. templates of markers placed with ≥ 3 placed neighbours are renewed — while the
+   marker keeps the model's link lengths to most of them (a swapped pair would
+   otherwise become its own template, and never be given back).
 
 The kernel stops at a frame where most markers are lost (a whole body out of sight
 or moved far while hidden): the caller identifies that frame afresh from the model
@@ -36,6 +38,7 @@ from .graph import rigid_fit
 from .track import BIG, _assign
 
 NEVER = -(10 ** 9)      # last frame seen of a marker never seen
+P_REID = 10             # index of reid_every in the kernel's parameter vector
 OUTLIER_MM = 3.0        # a neighbour this far (+ 2 × rms) off the rigid fit is left out of it
 
 
@@ -45,6 +48,14 @@ class NTrackParams:
     gate_speed: float = 0.5      # … plus this share of the marker's motion in the last frame
     check_mm: float = 10.0       # a point this far from its neighbours' prediction is given back …
     smooth_mm: float = 6.0       # … unless it lies this near its own motion's prediction
+    # … and given back whatever its motion says this far off (off: measured, 30 mm took
+    # cmu_135 75 → 82 % but the sprint 99.9 → 99.1 %, and with template checks cmu_85 92 → 54 %)
+    hard_mm: float = float("inf")
+    # a template is renewed only while the marker keeps its model links (length ±
+    # template_tol × tolerance + slack) to ⅔ of its neighbours (off: a 200-frame model's
+    # tolerances are too tight for the rest of a take — measured cmu_85 92 → 54 %)
+    template_tol: float = float("inf")
+    template_slack_mm: float = 5.0
     nb_gate_mm: float = 12.0     # re-acquisition radius around the neighbours' prediction
     nb_grow_mm: float = 0.5      # … growing by this per frame missing
     nb_max_mm: float = 40.0      # … up to this
@@ -52,7 +63,8 @@ class NTrackParams:
     coast_max_mm: float = 80.0
     lost_share: float = 0.5      # share of markers lost for `lost_frames` that calls for re-identification
     lost_frames: int = 10
-    reid_every: int = 30         # frames between re-identifications
+    reid_every: int = 30         # frames between re-identifications …
+    reid_max: int = 1920         # … doubling up to this while they find nobody lost
 
 
 @nb.njit(cache=True)
@@ -192,13 +204,14 @@ def _solve(rows, nr, pred, rad, pts_f, npts_f, free, sol_p):
 
 
 @nb.njit(cache=True, nogil=True)
-def run(f_a, f_b, pts, npts, out_slot, nbr, x_last, vel, last_f, tmpl_self, tmpl_nb, tmpl_ok, prm, reid_last):
+def run(f_a, f_b, pts, npts, out_slot, nbr, nb_len, nb_tol, x_last, vel, last_f, tmpl_self, tmpl_nb, tmpl_ok, prm, reid_last):
     """Track frames f_a..f_b-1 (state arrays updated in place). Returns the frame to
     re-identify (the caller then calls again from it), or f_b when done."""
     M = x_last.shape[0]
     K = nbr.shape[1]
     gate, gspeed, check, nbg, nbgrow, nbmax, cgrow, cmax, lshare, lframes, reid_every, smooth = (
         prm[0], prm[1], prm[2], prm[3], prm[4], prm[5], prm[6], prm[7], prm[8], prm[9], prm[10], prm[11])
+    hard, tscale, tslack = prm[12], prm[13], prm[14]
     S = pts.shape[1]
     pred = np.zeros((M, 3))
     rad = np.zeros(M)
@@ -257,7 +270,7 @@ def run(f_a, f_b, pts, npts, out_slot, nbr, x_last, vel, last_f, tmpl_self, tmpl
                 for i in range(3):
                     d2 += (cur[m, i] - tmp[i]) ** 2
                     dm2 += (cur[m, i] - pred[m, i]) ** 2
-                if d2 > (check + res) ** 2 and dm2 > smooth * smooth:
+                if (d2 > (check + res) ** 2 and dm2 > smooth * smooth) or d2 > (hard + res) ** 2:
                     cur_ok[m] = False
         for a in range(nr):
             m = rows[a]
@@ -306,7 +319,16 @@ def run(f_a, f_b, pts, npts, out_slot, nbr, x_last, vel, last_f, tmpl_self, tmpl
                 o = nbr[m, k]
                 if o >= 0 and cur_ok[o]:
                     cnt += 1
-            if cnt >= 3:
+            bad = 0
+            for k in range(K):
+                o = nbr[m, k]
+                if o >= 0 and cur_ok[o] and nb_len[m, k] > 0:
+                    dd = 0.0
+                    for i in range(3):
+                        dd += (cur[m, i] - cur[o, i]) ** 2
+                    if abs(np.sqrt(dd) - nb_len[m, k]) > tscale * nb_tol[m, k] + tslack:
+                        bad += 1
+            if cnt >= 3 and 3 * bad <= cnt:
                 for i in range(3):
                     tmpl_self[m, i] = cur[m, i]
                 for k in range(K):
@@ -323,12 +345,16 @@ class NeighbourTracker:
     """State of one tracking pass over compacted points (see module docstring)."""
 
     def __init__(self, pts: np.ndarray, npts: np.ndarray, nbr: np.ndarray, reference: np.ndarray,
-                 params: NTrackParams | None = None) -> None:
+                 params: NTrackParams | None = None, nb_len: np.ndarray | None = None,
+                 nb_tol: np.ndarray | None = None) -> None:
         self.p = params or NTrackParams()
         self.pts, self.npts, self.nbr = pts, npts, np.ascontiguousarray(nbr, dtype=np.int64)
         F = pts.shape[0]
         M = len(nbr)
         self.slot = np.full((F, M), -1, dtype=np.int64)
+        # the model's length and tolerance of each neighbour link (0: none, no check)
+        self.nb_len = np.zeros(self.nbr.shape) if nb_len is None else np.ascontiguousarray(nb_len, dtype=float)
+        self.nb_tol = np.zeros(self.nbr.shape) if nb_tol is None else np.ascontiguousarray(nb_tol, dtype=float)
         self.x_last = np.zeros((M, 3))
         self.vel = np.zeros((M, 3))
         self.last_f = np.full(M, NEVER, dtype=np.int64)
@@ -340,27 +366,33 @@ class NeighbourTracker:
         p = self.p
         self.prm = np.array([p.gate_mm, p.gate_speed, p.check_mm, p.nb_gate_mm, p.nb_grow_mm, p.nb_max_mm,
                              p.coast_grow_mm, p.coast_max_mm, p.lost_share, p.lost_frames, p.reid_every,
-                             p.smooth_mm], float)
+                             p.smooth_mm, p.hard_mm, p.template_tol, p.template_slack_mm], float)
         self.reid_last = np.array([-10 ** 9], dtype=np.int64)
 
-    def seed(self, f: int, slots: np.ndarray, only_lost: bool = False) -> None:
+    def seed(self, f: int, slots: np.ndarray, only_lost: bool = False) -> int:
         """Markers found at frame f (slots: marker → point, -1 none) become tracked from
-        there (as if seen in frame f-1 at that point, at rest)."""
+        there (as if seen in frame f-1 at that point, at rest). Returns how many."""
+        n = 0
         for m in np.flatnonzero(slots >= 0):
             if only_lost and self.last_f[m] >= f - self.p.lost_frames:
                 continue
             self.x_last[m] = self.pts[f, slots[m]]
             self.vel[m] = 0.0
             self.last_f[m] = f - 1
+            n += 1
+        return n
 
     def run(self, f_a: int, f_b: int, reidentify=None) -> np.ndarray:
         """Track frames f_a..f_b-1; `reidentify(f)` → marker slots at f (or None)."""
         f = f_a
         while f < f_b:
-            f = run(f, f_b, self.pts, self.npts, self.slot, self.nbr, self.x_last, self.vel, self.last_f,
+            f = run(f, f_b, self.pts, self.npts, self.slot, self.nbr, self.nb_len, self.nb_tol, self.x_last, self.vel, self.last_f,
                     self.tmpl_self, self.tmpl_nb, self.tmpl_ok, self.prm, self.reid_last)
             if f < f_b and reidentify is not None:
                 s = reidentify(f)
-                if s is not None:
-                    self.seed(f, s, only_lost=True)
+                n = self.seed(f, s, only_lost=True) if s is not None else 0
+                # a re-identification that found nobody lost: the next one waits twice
+                # as long (markers gone for good, e.g. fallen off, call for none)
+                every = self.prm[P_REID]
+                self.prm[P_REID] = self.p.reid_every if n > 0 else min(2 * every, self.p.reid_max)
         return self.slot

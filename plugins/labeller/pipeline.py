@@ -14,7 +14,7 @@ from __future__ import annotations
 import gc
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -24,6 +24,7 @@ from workbench.errors import InputError
 from workbench.model import Capture, MarkerSet
 from workbench.stages import Problem
 
+from .choose import consistent_share
 from .fill import FillParams, fill_gaps
 from .nfill import NFillParams
 from .nlabel import first_frame, fills_of, label_neighbours
@@ -50,8 +51,9 @@ class LabelParams:
     snap_mm: float = 4.0            # a filled point this near a point no marker took takes it
     repair: bool = True
     # "neighbours": the neighbour tracker and fill (nlabel.py), for any marker set;
-    # "model": the link-and-cluster tracker, segment relabelling, swap repair and fill
-    method: str = "neighbours"
+    # "model": the link-and-cluster tracker, segment relabelling, swap repair and fill;
+    # "auto": both, keeping the one whose points keep the model's links more (choose.py)
+    method: str = "auto"
     ntrack: NTrackParams = field(default_factory=NTrackParams)
     nfill: NFillParams = field(default_factory=NFillParams)
 
@@ -195,6 +197,8 @@ def label_capture(cap: Capture, ms: MarkerSet, params: LabelParams | None = None
 def _label(cap: Capture, ms: MarkerSet, params: LabelParams | None, progress, path: str | None,
            model_path: str | None) -> LabelOutcome:
     params = params or LabelParams()
+    if params.method == "auto":
+        return _label_auto(cap, ms, params, progress, path, model_path)
     t0 = time.perf_counter()
     hint_ids = check_inputs(cap, ms, path, model_path)
     ma = model_arrays(ms)
@@ -263,6 +267,23 @@ def _label(cap: Capture, ms: MarkerSet, params: LabelParams | None, progress, pa
     report["links_from_reference"] = int(len(ma.la) - len(ms.links))
     report["relabel_s"] = float(t_relabel)
     return LabelOutcome(out, report, problems, slot_in, ma)
+
+
+def _label_auto(cap: Capture, ms: MarkerSet, params: LabelParams, progress, path: str | None,
+                model_path: str | None) -> LabelOutcome:
+    """Both methods; the outcome whose points keep the model's links more (choose.py)."""
+    t0 = time.perf_counter()
+    half = (lambda a: (lambda fr, msg="": progress(a + 0.5 * fr, msg))) if progress else (lambda a: None)
+    a = _label(cap, ms, replace(params, method="neighbours"), half(0.0), path, model_path)
+    b = _label(cap, ms, replace(params, method="model"), half(0.5), path, model_path)
+    qa, qb = consistent_share(a.model, a.capture), consistent_share(b.model, b.capture)
+    best = a if qa >= qb else b
+    best.report["method"] = "neighbours" if best is a else "model"
+    best.report["method_scores"] = {"neighbours": qa, "model": qb}
+    solve_s = time.perf_counter() - t0
+    best.report["solve_s"] = float(solve_s)
+    best.report["frames_per_s"] = float(cap.n_frames / solve_s) if solve_s > 0 else None
+    return best
 
 
 def _label_neighbours(cap: Capture, ms: MarkerSet, ma: ModelArrays, pts, npts, order, hint_ids,

@@ -1,0 +1,159 @@
+"""The neighbour method: a joint fitted from two segments' motion, recovery after every
+marker is hidden, fills with an error estimate that ranks them. Fixtures built in code."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.stats import spearmanr
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+
+from labeller_data import full_body_capture  # noqa: E402
+
+from workbench.model import Capture  # noqa: E402
+
+from pianocg_plugins.labeller.joints import fit_joint, segment_poses  # noqa: E402
+from pianocg_plugins.labeller.learn import learn_model  # noqa: E402
+from pianocg_plugins.labeller.nfill import fill_neighbours  # noqa: E402
+from pianocg_plugins.labeller.pipeline import label_capture  # noqa: E402
+
+
+def _rot(axis: np.ndarray, ang: np.ndarray) -> np.ndarray:
+    """Rotation matrices (n×3×3) about a unit axis by angles (Rodrigues)."""
+    a = axis / np.linalg.norm(axis)
+    K = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+    s, c = np.sin(ang)[:, None, None], np.cos(ang)[:, None, None]
+    return np.eye(3)[None] + s * K[None] + (1 - c) * (K @ K)[None]
+
+
+def _two_segments(hinge: bool, n: int = 400, seed: int = 0):
+    """Segment A (4 markers) moving freely; segment B (4 markers) turning about a joint
+    fixed in A at `centre_a` — about one axis (hinge) or any (ball). Returns (positions
+    frames × 8 × 3 with 0.2 mm noise, true centre in world per frame, the axis in A's
+    frame of `segment_poses`)."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) / 120.0
+    A_loc = rng.normal(0, 40, (4, 3))
+    centre_a = np.array([0.0, 0.0, -150.0])
+    B_loc = rng.normal(0, 35, (4, 3)) + np.array([0.0, 0.0, -120.0])   # relative to the joint
+    Ra = _rot(np.array([0.3, 1.0, 0.2]), 0.6 * np.sin(2 * np.pi * 0.4 * t)) @ \
+        _rot(np.array([1.0, 0.0, 0.0]), 0.4 * np.sin(2 * np.pi * 0.25 * t + 1))
+    ta = np.stack([300 * np.sin(2 * np.pi * 0.2 * t), 100 * t, 900 + 50 * np.cos(2 * np.pi * 0.3 * t)], axis=1)
+    axis = np.array([1.0, 0.2, 0.1])
+    axis /= np.linalg.norm(axis)
+    if hinge:
+        Rrel = _rot(axis, 0.9 * np.sin(2 * np.pi * 0.5 * t) + 0.9)
+    else:
+        Rrel = _rot(axis, 0.7 * np.sin(2 * np.pi * 0.5 * t)) @ _rot(np.array([0.0, 1.0, 0.3]),
+                                                                      0.6 * np.sin(2 * np.pi * 0.35 * t))
+    Rb = Ra @ Rrel
+    cw = np.einsum("fij,j->fi", Ra, centre_a) + ta
+    PA = np.einsum("fij,kj->fki", Ra, A_loc) + ta[:, None]
+    PB = np.einsum("fij,kj->fki", Rb, B_loc) + cw[:, None]
+    P = np.concatenate([PA, PB], axis=1) + rng.normal(0, 0.2, (n, 8, 3))
+    # the hinge axis in segment A's frame as segment_poses defines it (world at frame 0)
+    return P, cw, Ra[0] @ axis
+
+
+@pytest.mark.parametrize("hinge", [False, True])
+def test_joint_fitted_from_two_segment_motion(hinge):
+    P, cw, axis = _two_segments(hinge)
+    Ra, ta, oka = segment_poses(P, np.arange(4))
+    Rb, tb, okb = segment_poses(P, np.arange(4, 8))
+    j = fit_joint(Ra, ta, Rb, tb, oka & okb)
+    assert j.kind == ("hinge" if hinge else "ball")
+    placed = np.einsum("fij,j->fi", Ra, j.centre_a) + ta
+    if hinge:
+        # a hinge's centre is anywhere on its axis: the fitted point lies on the true axis
+        ax_w = np.einsum("fij,j->fi", Ra, j.axis_a)
+        off = placed - cw
+        perp = off - (off * ax_w).sum(axis=1, keepdims=True) * ax_w
+        assert np.linalg.norm(perp, axis=1).max() < 3.0
+        # the axis is the true one (up to sign)
+        assert abs(float(np.dot(j.axis_a, axis))) > 0.98
+        lo, hi = j.range_deg
+        assert 80.0 < hi - lo < 125.0      # the 103° the hinge turned through
+    else:
+        assert np.linalg.norm(placed - cw, axis=1).max() < 3.0
+    assert j.rms_mm < 2.0
+
+
+def test_joint_needs_frames():
+    P, _, _ = _two_segments(False, n=2)
+    Ra, ta, _ = segment_poses(P, np.arange(4))
+    Rb, tb, _ = segment_poses(P, np.arange(4, 8))
+    with pytest.raises(ValueError):
+        fit_joint(Ra, ta, Rb, tb)
+
+
+def _raw(clean: Capture, hide: slice | None, seed: int = 3) -> tuple[Capture, np.ndarray]:
+    """Unlabelled points of `clean` (shuffled slots, 0.2 mm noise), every marker hidden
+    over the frames `hide`. Returns the raw capture and the truth marker in each slot."""
+    rng = np.random.default_rng(seed)
+    P = clean.positions + rng.normal(0, 0.2, clean.positions.shape)
+    if hide is not None:
+        P[hide] = np.nan
+    F, M, _ = P.shape
+    perm = np.argsort(rng.random((F, M)), axis=1)
+    raw = np.take_along_axis(P, perm[:, :, None], axis=1)
+    return Capture(raw, [f"*{i}" for i in range(M)], clean.rate), perm
+
+
+def _accuracy(out: Capture, clean: Capture, frames: slice) -> float:
+    ti = [clean.names.index(n) for n in out.names]
+    err = np.linalg.norm(out.positions[frames] - clean.positions[frames][:, ti], axis=2)
+    held = ~np.isnan(clean.positions[frames][:, ti]).any(axis=2)
+    return float(((err <= 2.0) & held).sum() / held.sum())
+
+
+def test_recovery_after_every_marker_hidden_50_frames():
+    clean = full_body_capture(6.0, seed=21)
+    ms = learn_model(clean, (0, 200))
+    raw, _ = _raw(clean, slice(300, 350))
+    out = label_capture(raw, ms).capture
+    assert _accuracy(out, clean, slice(0, 300)) >= 0.98
+    # found again within a few frames of coming back, and right from then on
+    assert _accuracy(out, clean, slice(360, None)) >= 0.98
+
+
+def test_neighbour_fill_and_its_error_estimate():
+    """Dropouts of a full body filled from the neighbours: most within a few mm, and the
+    estimate ranks the worse fills above the better ones."""
+    clean = full_body_capture(6.0, seed=23)
+    rng = np.random.default_rng(4)
+    pos = clean.positions.copy()
+    F, M, _ = pos.shape
+    runs = []
+    for _ in range(60):
+        m = int(rng.integers(M))
+        n = int(rng.integers(3, 120))
+        s = int(rng.integers(1, F - n - 1))
+        pos[s:s + n, m] = np.nan
+        runs.append((m, s, s + n))
+    ms = learn_model(clean, (0, 200))
+    from pianocg_plugins.labeller.graph import model_arrays
+    from pianocg_plugins.labeller.neighbours import neighbour_table, take_neighbour_table
+
+    ma = model_arrays(ms)
+    col = [clean.names.index(n) for n in ma.names]
+    pm = pos[:, col]
+    out, filled, est, kind = fill_neighbours(pm, take_neighbour_table(pm, neighbour_table(ma)))
+    gap = np.isnan(pm).any(axis=2)
+    assert filled[gap].mean() >= 0.95
+    assert not filled[~gap].any()
+    err = np.linalg.norm(out - clean.positions[:, col], axis=2)
+    e = err[filled]
+    assert np.median(e) < 10.0
+    act, guess = [], []
+    inv = {c: i for i, c in enumerate(col)}
+    for m, s, e_ in runs:
+        i = inv[m]
+        f = filled[s:e_, i]
+        if f.any():
+            act.append(err[s:e_, i][f].mean())
+            guess.append(est[s:e_, i][f].mean())
+    assert spearmanr(guess, act)[0] > 0.3
