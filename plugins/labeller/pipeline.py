@@ -274,12 +274,21 @@ def _label_auto(cap: Capture, ms: MarkerSet, params: LabelParams, progress, path
     """Both methods; the outcome whose points keep the model's links more (choose.py)."""
     t0 = time.perf_counter()
     half = (lambda a: (lambda fr, msg="": progress(a + 0.5 * fr, msg))) if progress else (lambda a: None)
-    a = _label(cap, ms, replace(params, method="neighbours"), half(0.0), path, model_path)
-    b = _label(cap, ms, replace(params, method="model"), half(0.5), path, model_path)
-    qa, qb = consistent_share(a.model, a.capture), consistent_share(b.model, b.capture)
-    best = a if qa >= qb else b
-    best.report["method"] = "neighbours" if best is a else "model"
-    best.report["method_scores"] = {"neighbours": qa, "model": qb}
+    runs: dict[str, LabelOutcome] = {}
+    refused: InputError | None = None
+    for k, name in enumerate(("neighbours", "model")):
+        try:
+            runs[name] = _label(cap, ms, replace(params, method=name), half(0.5 * k), path, model_path)
+        except InputError as exc:
+            # (one method may fail to identify the first frames where the other does)
+            refused = exc
+    if not runs:
+        raise refused
+    scores = {name: consistent_share(r.model, r.capture) for name, r in runs.items()}
+    pick = max(scores, key=lambda n: (scores[n], n == "neighbours"))
+    best = runs[pick]
+    best.report["method"] = pick
+    best.report["method_scores"] = scores
     solve_s = time.perf_counter() - t0
     best.report["solve_s"] = float(solve_s)
     best.report["frames_per_s"] = float(cap.n_frames / solve_s) if solve_s > 0 else None
