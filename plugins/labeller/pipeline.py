@@ -14,7 +14,7 @@ from __future__ import annotations
 import gc
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -24,7 +24,11 @@ from workbench.errors import InputError
 from workbench.model import Capture, MarkerSet
 from workbench.stages import Problem
 
+from .choose import consistent_share
 from .fill import FillParams, fill_gaps
+from .nfill import NFillParams
+from .nlabel import first_frame, fills_of, label_neighbours
+from .ntrack import NTrackParams
 from .graph import ModelArrays, model_arrays
 from .init import identify, recover_clusters
 from .segments import SegmentParams, _used, relabel_segments
@@ -46,6 +50,12 @@ class LabelParams:
     both_ways: bool = True
     snap_mm: float = 4.0            # a filled point this near a point no marker took takes it
     repair: bool = True
+    # "neighbours": the neighbour tracker and fill (nlabel.py), for any marker set;
+    # "model": the link-and-cluster tracker, segment relabelling, swap repair and fill;
+    # "auto": both, keeping the one whose points keep the model's links more (choose.py)
+    method: str = "auto"
+    ntrack: NTrackParams = field(default_factory=NTrackParams)
+    nfill: NFillParams = field(default_factory=NFillParams)
 
 
 @dataclass
@@ -55,6 +65,7 @@ class LabelOutcome:
     problems: list[Problem]
     slot: np.ndarray          # frames × markers: column of the input capture, -1 none
     model: ModelArrays
+    fill_error: np.ndarray | None = None   # frames × markers: a filled point's error estimate (mm)
 
 
 def check_inputs(cap: Capture, ms: MarkerSet, path: str | None = None,
@@ -186,11 +197,15 @@ def label_capture(cap: Capture, ms: MarkerSet, params: LabelParams | None = None
 def _label(cap: Capture, ms: MarkerSet, params: LabelParams | None, progress, path: str | None,
            model_path: str | None) -> LabelOutcome:
     params = params or LabelParams()
+    if params.method == "auto":
+        return _label_auto(cap, ms, params, progress, path, model_path)
     t0 = time.perf_counter()
     hint_ids = check_inputs(cap, ms, path, model_path)
     ma = model_arrays(ms)
     pts, npts, order, hint = compact_points(cap.positions, hint_ids)
     rate = float(cap.rate)
+    if params.method == "neighbours":
+        return _label_neighbours(cap, ms, ma, pts, npts, order, hint_ids, params, path, t0)
     f0, slot0 = _first_frame(ma, pts, npts, rate, params.init_search_s)
     if (slot0 >= 0).sum() < min(3, ma.n):
         raise InputError(path or cap.source or None,
@@ -252,6 +267,72 @@ def _label(cap: Capture, ms: MarkerSet, params: LabelParams | None, progress, pa
     report["links_from_reference"] = int(len(ma.la) - len(ms.links))
     report["relabel_s"] = float(t_relabel)
     return LabelOutcome(out, report, problems, slot_in, ma)
+
+
+def _label_auto(cap: Capture, ms: MarkerSet, params: LabelParams, progress, path: str | None,
+                model_path: str | None) -> LabelOutcome:
+    """Both methods; the outcome whose points keep the model's links more (choose.py)."""
+    t0 = time.perf_counter()
+    half = (lambda a: (lambda fr, msg="": progress(a + 0.5 * fr, msg))) if progress else (lambda a: None)
+    runs: dict[str, LabelOutcome] = {}
+    refused: InputError | None = None
+    for k, name in enumerate(("neighbours", "model")):
+        try:
+            runs[name] = _label(cap, ms, replace(params, method=name), half(0.5 * k), path, model_path)
+        except InputError as exc:
+            # (one method may fail to identify the first frames where the other does)
+            refused = exc
+    if not runs:
+        raise refused
+    scores = {name: consistent_share(r.model, r.capture) for name, r in runs.items()}
+    pick = max(scores, key=lambda n: (scores[n], n == "neighbours"))
+    best = runs[pick]
+    best.report["method"] = pick
+    best.report["method_scores"] = scores
+    solve_s = time.perf_counter() - t0
+    best.report["solve_s"] = float(solve_s)
+    best.report["frames_per_s"] = float(cap.n_frames / solve_s) if solve_s > 0 else None
+    return best
+
+
+def _label_neighbours(cap: Capture, ms: MarkerSet, ma: ModelArrays, pts, npts, order, hint_ids,
+                      params: LabelParams, path: str | None, t0: float) -> LabelOutcome:
+    """`label_capture` by the neighbour method (nlabel.py)."""
+    rate = float(cap.rate)
+    f0, slot0 = first_frame(ma, pts, npts, rate, params.init_search_s)
+    if (slot0 >= 0).sum() < min(3, ma.n):
+        raise InputError(path or cap.source or None,
+                         "no model marker could be identified in the capture's first frames: "
+                         "does the model belong to this capture?")
+    slot_c, pos, filled_pos, filled, est, kind = label_neighbours(ma, pts, npts, rate, f0, slot0, params.ntrack,
+                                                                  params.nfill)
+    t_track = time.perf_counter() - t0
+    slot_in = np.where(slot_c >= 0, np.take_along_axis(order, np.maximum(slot_c, 0), axis=1), -1)
+    fills = fills_of(kind, list(ma.names))
+    if params.snap_mm > 0 and filled.any():
+        filled_pos, filled, slot_in, fills = snap_fills(cap.positions, filled_pos, filled, slot_in, fills,
+                                                        ma.names, params.snap_mm)
+    est = np.where(filled, est, np.nan)
+    measured = ~np.isnan(filled_pos).any(axis=2) & ~filled
+    left = np.isnan(filled_pos).any(axis=2)
+    gaps = [{"marker": ma.names[m], "start": a, "end": b, "why": "no neighbour and no end of the gap seen"}
+            for m in range(ma.n) for a, b in true_runs(left[:, m])]
+    solve_s = time.perf_counter() - t0
+    residuals = np.full(measured.shape, np.nan)
+    if cap.residuals is not None:
+        r_in = np.take_along_axis(cap.residuals, np.maximum(slot_in, 0), axis=1)
+        residuals = np.where(measured, np.where(np.isfinite(r_in) & (r_in > 0), r_in, 1.0), np.nan)
+    residuals[filled] = 0.0
+    out = Capture(filled_pos, list(ma.names), rate, filled=filled, residuals=residuals,
+                  first_frame=cap.first_frame, source=cap.source,
+                  meta={"labeller": {"model": ms.name, "method": "neighbours"}})
+    report, problems = _report(cap, ma, out, measured, slot_in, hint_ids, fills, gaps, [], npts,
+                               solve_s, t_track, 0, f0)
+    report["method"] = "neighbours"
+    fe = est[filled]
+    report["fill_error_mm"] = {"mean": float(fe.mean()) if fe.size else 0.0,
+                               "max": float(fe.max()) if fe.size else 0.0}
+    return LabelOutcome(out, report, problems, slot_in, ma, est)
 
 
 def _off_key(ma: ModelArrays, pos: np.ndarray, travel: float, slack: float) -> np.ndarray:
