@@ -4,6 +4,11 @@ The hand of a note comes from its staff (upper staff = right hand, every lower s
 left hand) in MusicXML, from the track in MIDI (the highest-sounding of several tracks is
 the right hand), from the channel in PIG. A single staff or track is split at middle C.
 
+MIDI rules: a quantized file (a score: its onsets on a tick grid, `MidiGrid`) has one event
+per distinct onset tick, so a grace note a tick before its chord is an event of its own; a
+performance (onsets off the grid) joins notes within `MIDI_CHORD_S` of a chord's first
+note. `Score.grouping` says which rule was used ("tick" or "tolerance").
+
 MusicXML rules (DESIGN §6): an event is the set of pitches that start together; a tied
 continuation is not a new note (its written length is added to the note it continues);
 a grace note, or a grace chord, is an event of its own just before the notes it
@@ -33,7 +38,7 @@ MUSICXML_SUFFIXES = {".musicxml", ".mxl", ".xml"}
 MIDI_SUFFIXES = {".mid", ".midi"}
 PIG_SUFFIXES = {".txt", ".pig"}
 SPLIT_PITCH = 60  # single-staff scores: middle C and above to the right hand
-MIDI_CHORD_S = 0.030  # MIDI notes starting within this of a chord's first note join it
+MIDI_CHORD_S = 0.030  # performance MIDI: notes starting within this of a chord's first note join it
 
 # Dynamics marks to MIDI velocity (the common mapping of notation programs).
 DYNAMIC_VELOCITY = {"pppp": 10, "ppp": 23, "pp": 36, "p": 49, "mp": 64, "mf": 80,
@@ -258,17 +263,18 @@ def _read_midi(path: Path) -> Score:
     except Exception as exc:
         raise InputError(path, f"not a readable MIDI file ({_first_line(exc)})") from None
     insts = [i for i in pm.instruments if not i.is_drum and i.notes]
-    raw: list[tuple[float, float, int, int, int]] = []  # start, end, pitch, vel, track
+    raw: list[tuple[float, float, int, int, int, int]] = []  # start, end, pitch, vel, track, tick
     for ti, inst in enumerate(insts):
         for n in inst.notes:
-            raw.append((float(n.start), float(n.end), int(n.pitch), int(n.velocity), ti))
+            raw.append((float(n.start), float(n.end), int(n.pitch), int(n.velocity), ti,
+                        int(pm.time_to_tick(n.start))))
     if not raw:
         return Score((), title=path.stem, source=str(path))
     means = [np.mean([n.pitch for n in i.notes]) for i in insts]
     right_track = int(np.argmax(means)) if len(insts) >= 2 else None
     raw.sort(key=lambda r: (r[0], r[2]))
     notes = []
-    for i, (s, e, p, v, ti) in enumerate(raw):
+    for i, (s, e, p, v, ti, _) in enumerate(raw):
         if right_track is None:
             hand = RIGHT if p >= SPLIT_PITCH else LEFT
         else:
@@ -279,9 +285,56 @@ def _read_midi(path: Path) -> Score:
     _, tempi = pm.get_tempo_changes()
     if len(tempi):
         tempo = float(tempi[0])
-    # A performed chord is rarely struck at once: notes within MIDI_CHORD_S join it.
-    return Score(group_events(notes, tol=MIDI_CHORD_S), title=path.stem, source=str(path),
-                 tempo_bpm=tempo)
+    grid = MidiGrid.of(pm.resolution, [r[5] for r in raw])
+    if grid.quantized:  # a score: an event is one tick (ornaments a tick apart stay apart)
+        events = _group_by_tick(notes, [r[5] for r in raw])
+        grouping = "tick"
+    else:  # a performance: a chord is rarely struck at once, notes within MIDI_CHORD_S join it
+        events = group_events(notes, tol=MIDI_CHORD_S)
+        grouping = "tolerance"
+    return Score(events, title=path.stem, source=str(path), tempo_bpm=tempo, grouping=grouping)
+
+
+class MidiGrid:
+    """Whether a MIDI file is quantized: its note onsets lie on a grid of `STEPS` steps a
+    quarter note (64ths and 32nd triplets; fewer where the file's resolution does not
+    divide by it). A score written out of a notation program or a sequencer has nearly
+    all its onsets on the grid (ornaments a few ticks off are the exception); a recorded
+    performance at a fine resolution has about 1 in `step` there by chance. Files whose
+    ticks are so coarse that every tick is on the grid (`step` 1) count as quantized only
+    when a tick is no finer than `COARSE_TICK_QN` of a quarter note."""
+
+    STEPS = 48
+    ON_GRID_SHARE = 0.9
+    COARSE_TICK_QN = 1.0 / 24
+
+    def __init__(self, resolution: int, step: int, on_grid: float) -> None:
+        self.resolution, self.step, self.on_grid = resolution, step, on_grid
+
+    @classmethod
+    def of(cls, resolution: int, ticks: list[int]) -> "MidiGrid":
+        from math import gcd
+
+        res = max(int(resolution), 1)
+        step = res // gcd(res, cls.STEPS)
+        starts = np.unique(np.asarray(ticks, dtype=np.int64))
+        on = float(np.mean(starts % step == 0)) if len(starts) else 0.0
+        return cls(res, step, on)
+
+    @property
+    def quantized(self) -> bool:
+        if self.step == 1:
+            return 1.0 / self.resolution >= self.COARSE_TICK_QN
+        return self.on_grid >= self.ON_GRID_SHARE
+
+
+def _group_by_tick(notes: list[Note], ticks: list[int]) -> tuple[Event, ...]:
+    """Events of a quantized file: the notes that start on one tick, in tick order."""
+    by_tick: dict[int, list[Note]] = {}
+    for n, t in zip(notes, ticks):
+        by_tick.setdefault(int(t), []).append(n)
+    return tuple(Event(i, tuple(sorted(by_tick[t], key=lambda n: n.pitch)))
+                 for i, t in enumerate(sorted(by_tick)))
 
 
 def _first_line(exc: Exception) -> str:

@@ -70,6 +70,7 @@ class Score:
     title: str = ""
     source: str = ""
     tempo_bpm: float | None = None  # the score's marked tempo (quarter notes per minute)
+    grouping: str = ""  # how a MIDI file's notes were grouped into events ("tick" / "tolerance")
 
     def __len__(self) -> int:
         return len(self.events)
