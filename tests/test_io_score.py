@@ -339,3 +339,47 @@ def test_pig_as_score(tmp_path):
     assert [e.pitches for e in s.events] == [(48, 60, 64), (62,)]
     assert [n.finger for n in s.events[0].notes if n.hand == LEFT] == [5]
     assert s.events[1].time_s == 0.5
+
+
+def _midi_ticks(path: Path, notes: list[tuple[int, int, int]], resolution: int = 480) -> Path:
+    """A MIDI file of (start tick, length in ticks, pitch) notes at 120 bpm, one track."""
+    import pretty_midi
+
+    pm = pretty_midi.PrettyMIDI(resolution=resolution, initial_tempo=120.0)
+    inst = pretty_midi.Instrument(program=0)
+    for t, d, p in notes:
+        inst.notes.append(pretty_midi.Note(velocity=64, pitch=p, start=pm.tick_to_time(t),
+                                           end=pm.tick_to_time(t + d)))
+    pm.instruments.append(inst)
+    pm.write(str(path))
+    return path
+
+
+def test_quantized_midi_grace_notes_a_tick_apart_keep_their_events(tmp_path):
+    # a score: chords on a 16th grid, two grace notes 1 tick before their chords, and a
+    # grace pair 1 tick apart (an ornament of two notes, then the chord a tick later)
+    notes = [(0, 480, 60), (0, 480, 64), (0, 480, 67),
+             (479, 1, 72), (480, 240, 60), (480, 240, 65),
+             (720, 240, 62), (720, 240, 67),
+             (958, 1, 74), (959, 1, 76), (960, 480, 64), (960, 480, 72)]
+    notes += [(1440 + 120 * k, 120, 60 + k % 5) for k in range(24)]  # plain 16ths after
+    s = read_score(_midi_ticks(tmp_path / "q.mid", notes))
+    assert s.grouping == "tick"
+    ticks = sorted({t for t, _, _ in notes})
+    assert len(s.events) == len(ticks)  # one event per distinct onset tick
+    assert [e.pitches for e in s.events[:7]] == [(60, 64, 67), (72,), (60, 65), (62, 67), (74,), (76,), (64, 72)]
+    # order and nominal times follow the ticks
+    np.testing.assert_allclose(s.nominal_times()[:7], np.array(ticks[:7]) / 960.0, atol=1e-3)
+
+
+def test_performance_midi_keeps_the_chord_tolerance(tmp_path):
+    # a performance at a fine resolution: onsets off any grid, chords spread by a few ms
+    rng = np.random.default_rng(3)
+    notes, t = [], 0.0
+    for k in range(40):
+        t += 0.2 + rng.uniform(0.0, 0.1)
+        for j, p in enumerate((60, 64, 67)):
+            notes.append((int(round((t + j * 0.008) * 960)), 100, p + k % 3))
+    s = read_score(_midi_ticks(tmp_path / "perf.mid", notes))
+    assert s.grouping == "tolerance"
+    assert len(s.events) == 40 and all(len(e.pitches) == 3 for e in s.events)

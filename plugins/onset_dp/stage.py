@@ -110,6 +110,7 @@ class PreparedOnsets:
     nominal_gap_s: np.ndarray | None = None  # per event: score distance to the previous one,
     # stretched to the recording's length (seconds; 0 for the first event)
     source: str = ""
+    grouping: str = ""  # how the score reader grouped a MIDI file's notes ("tick" / "tolerance")
     params_key: dict = field(default_factory=dict)
 
     def frame_times(self) -> np.ndarray:
@@ -196,7 +197,7 @@ class OnsetDP(Stage):
         return PreparedOnsets(feats, np.array([e.index for e in score.events]), pitches,
                               np.array(idx, dtype=np.int64), np.array(ptr, dtype=np.int64),
                               time.perf_counter() - t0, nominal_gap_s=np.maximum(d, 0.0) * stretch,
-                              source=src)
+                              source=src, grouping=getattr(score, "grouping", ""))
 
     # -------------------------------------------------------------------- solve
     def solve(self, prepared: PreparedOnsets, params: OnsetParams, progress: Progress) -> StageResult:
@@ -259,6 +260,8 @@ class OnsetDP(Stage):
                   "low_confidence": int((placed & (conf < params.low_confidence)).sum()),
                   "median_confidence": float(np.median(conf)) if len(conf) else 0.0,
                   "audio_s": round(f.duration_s, 3)}
+        if prepared.grouping:
+            report["score_grouping"] = prepared.grouping
         return StageResult(outputs={"onsets": onsets}, report=report, problems=problems)
 
 
