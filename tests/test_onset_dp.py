@@ -276,10 +276,13 @@ def _near_ok(o, truth, targets, after_only=False) -> np.ndarray:
 def test_missing_notes_are_skipped_and_neighbours_hold():
     missing = (6, 9, 14, 19)
     score, rec, truth = make_performance(seed=3, missing=missing)
-    res = run(rec, score)
+    res = run(rec, score, skip_below=0.0)  # skips free: the DP leaves most of them out
     o = res.outputs["onsets"]
     assert set(missing) <= _flagged(res)
-    assert o.skipped[list(missing)].sum() >= 2  # the DP leaves most of them out
+    assert o.skipped[list(missing)].sum() >= 2
+    res_d = run(rec, score)  # the default (a skip costs): flagged all the same, neighbours hold
+    assert set(missing) <= _flagged(res_d)
+    assert _near_ok(res_d.outputs["onsets"], truth, missing).all()
     assert _near_ok(o, truth, missing).all()
     ok = np.setdiff1d(np.arange(len(o)), missing)
     assert not o.skipped[ok].any()
@@ -349,14 +352,18 @@ def test_wrong_pitch_equal_to_the_next_event_does_not_pull_it():
     score, rec, truth = make_performance(seed=8, n_events=28, wrong=wrong, steady=True)
     assert all(score.events[k + 1].pitches == (76,) for k in wrong)
     nxt = np.array([k + 1 for k in wrong])
-    plain = run(rec, score, tempo_check=False).outputs["onsets"]
-    assert np.any(np.abs(plain.times_s[nxt] - truth[nxt]) > 0.1)  # the DP alone is pulled
-    res = run(rec, score)
+    # with free skips and a loose score gap the DP alone is pulled; the tempo check holds it
+    loose = {"score_gap_share": 0.35, "skip_below": 0.0}
+    plain = run(rec, score, tempo_check=False, **loose).outputs["onsets"]
+    assert np.any(np.abs(plain.times_s[nxt] - truth[nxt]) > 0.1)
+    res = run(rec, score, **loose)
     o = res.outputs["onsets"]
     assert res.report["tempo_moved"] >= 1
     assert np.all(np.abs(o.times_s[nxt] - truth[nxt]) <= 0.025), o.times_s[nxt] - truth[nxt]
     ok = np.setdiff1d(np.arange(len(o)), list(wrong))
     assert np.mean(np.abs(o.times_s[ok] - truth[ok]) < 0.025) >= 0.95
+    o = run(rec, score).outputs["onsets"]  # the defaults (a skip costs, a wider score gap)
+    assert np.all(np.abs(o.times_s[nxt] - truth[nxt]) <= 0.025), o.times_s[nxt] - truth[nxt]
     # the local time map is robust: an event moved by a whole gap is still expected where
     # its neighbours' tempo puts it
     t = truth.copy()
@@ -454,3 +461,63 @@ def test_command(perf, tmp_path):
     before = wav.read_bytes()
     assert main(["onsets", str(wav), str(mid), "-o", str(wav)]) == 2
     assert wav.read_bytes() == before
+
+
+def make_repeated_chords(seed: int, n_events: int = 28, drop_event: int | None = None,
+                         drop_note: tuple[int, int] | None = None, sr: int = 22050):
+    """(Score, Recording, truth): a passage of one chord struck again and again (an
+    accompaniment pattern: C3 G3 E4, every fourth strike with a melody note above), the
+    tempo easing slowly, the dynamics uneven, with the pedal down (each tone rings on).
+    `drop_event` is not played at all; `drop_note` (event, pitch) leaves one pitch out."""
+    rng = np.random.default_rng(seed)
+    chord = (48, 55, 64)
+    notes, truth, t = [], [], 0.4
+    for i in range(n_events):
+        ps = chord + ((72 + 2 * (i // 4) % 5,) if i % 4 == 0 else ())
+        for p in ps:
+            notes.append(Note(pitch=p, position=0.5 * i, duration=0.5, id=len(notes)))
+        truth.append(t)
+        t += 0.22 + 0.002 * i + rng.uniform(-0.015, 0.015)
+    score = Score(group_events(notes), title="repeated chords", source="made-in-code", tempo_bpm=120)
+    y = np.zeros(int((t + 1.5) * sr))
+    for e, t0 in zip(score.events, truth):
+        if e.index == drop_event:
+            continue
+        amp = rng.uniform(0.08, 0.3)
+        for k, p in enumerate(e.pitches):
+            if drop_note == (e.index, p):
+                continue
+            s = int(round((t0 + (rng.uniform(0, 0.01) if k else 0.0)) * sr))
+            tone = piano_tone(p, 2.0, sr, amp, rng)
+            y[s:s + len(tone)] += tone[:len(y) - s]
+    y += rng.normal(0, 1e-4, len(y))
+    y = (0.9 * y / np.max(np.abs(y))).astype(np.float32)
+    return score, Recording(y, sr, source="repeated-chords.wav"), np.array(truth)
+
+
+def _longest_run(off: np.ndarray) -> int:
+    best = run_ = 0
+    for o in off:
+        run_ = run_ + 1 if o else 0
+        best = max(best, run_)
+    return best
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_repeated_chords_with_a_missing_note_do_not_slip(seed):
+    # one chord of the passage is not played: the DP must not shift the chords after it
+    # onto their predecessors' strikes (a slip of one event); the missing one is skipped
+    # or sits between its neighbours, everyone else holds
+    gone = 11 + seed
+    score, rec, truth = make_repeated_chords(seed, drop_event=gone)
+    o = run(rec, score).outputs["onsets"]
+    ok = np.setdiff1d(np.arange(len(o)), [gone])
+    err = np.abs(np.where(o.skipped, np.inf, o.times_s) - truth)
+    assert np.mean(err[ok] <= 0.050) >= 0.95
+    assert _longest_run(err[ok] > 0.100) == 0  # no slip at all
+    assert o.skipped[gone] or truth[gone - 1] < o.times_s[gone] < truth[gone + 1]
+    # one pitch left out of a chord: that event is still found, nothing slips
+    score, rec, truth = make_repeated_chords(seed, drop_note=(gone, 55))
+    o = run(rec, score).outputs["onsets"]
+    err = np.abs(np.where(o.skipped, np.inf, o.times_s) - truth)
+    assert np.mean(err <= 0.050) >= 0.95 and _longest_run(err > 0.100) == 0

@@ -48,7 +48,7 @@ GROUP = 4  # events swept together by `_dp_fast`
 # ------------------------------------------------------------------ the fast kernel
 
 @numba.njit(cache=True, nogil=True)
-def _dp_fast(w, n, event_set, noise, floor, lo, hi, gaps, pad, bits, bbase, rows):
+def _dp_fast(w, n, event_set, noise, floor, lo, hi, gaps, pad, bits, bbase, rows, pc, pw, lam, cap):
     """F for every event; bit j of bits[bbase[i] + t] (j = i's place in its group) says
     F_i rose at t. `rows` ((GROUP+1) × (pad + T), float64) is scratch; returns the index
     of the row holding the last event's F (at rows[p, pad + t])."""
@@ -70,6 +70,8 @@ def _dp_fast(w, n, event_set, noise, floor, lo, hi, gaps, pad, bits, bbase, rows
         w1, n1 = w[event_set[a + 1]], n[event_set[a + 1]]
         w2, n2 = w[event_set[a + 2]], n[event_set[a + 2]]
         w3, n3 = w[event_set[a + 3]], n[event_set[a + 3]]
+        c0, c1, c2, c3 = pc[a], pc[a + 1], pc[a + 2], pc[a + 3]
+        q0, q1, q2, q3 = pw[a], pw[a + 1], pw[a + 2], pw[a + 3]
         t0, t1, b = lo[a], hi[a + 3], bbase[a]
         mg = max(g1, max(g2, g3))
         for k in range(P + t0 - mg, P + t0):  # before the sweep: unreachable
@@ -80,6 +82,8 @@ def _dp_fast(w, n, event_set, noise, floor, lo, hi, gaps, pad, bits, bbase, rows
         for t in range(t0, t1 + 1):
             q = P + t
             x = w0[t] - nz * n0[t]
+            d = (t - c0) * q0
+            x -= lam * (d * d if d * d < cap else cap)
             x = floor if x < floor else x
             v = rp[q - g0] + x
             u0 = v > l0
@@ -87,6 +91,8 @@ def _dp_fast(w, n, event_set, noise, floor, lo, hi, gaps, pad, bits, bbase, rows
             r0[q] = l0
 
             x = w1[t] - nz * n1[t]
+            d = (t - c1) * q1
+            x -= lam * (d * d if d * d < cap else cap)
             x = floor if x < floor else x
             v = r0[q - g1] + x
             u1 = v > l1
@@ -94,6 +100,8 @@ def _dp_fast(w, n, event_set, noise, floor, lo, hi, gaps, pad, bits, bbase, rows
             r1[q] = l1
 
             x = w2[t] - nz * n2[t]
+            d = (t - c2) * q2
+            x -= lam * (d * d if d * d < cap else cap)
             x = floor if x < floor else x
             v = r1[q - g2] + x
             u2 = v > l2
@@ -101,6 +109,8 @@ def _dp_fast(w, n, event_set, noise, floor, lo, hi, gaps, pad, bits, bbase, rows
             r2[q] = l2
 
             x = w3[t] - nz * n3[t]
+            d = (t - c3) * q3
+            x -= lam * (d * d if d * d < cap else cap)
             x = floor if x < floor else x
             v = r2[q - g3] + x
             u3 = v > l3
@@ -114,11 +124,14 @@ def _dp_fast(w, n, event_set, noise, floor, lo, hi, gaps, pad, bits, bbase, rows
         r0 = rows[(p + 1) % nr]
         g0 = gaps[a]
         w0, n0 = w[event_set[a]], n[event_set[a]]
+        c0, q0 = pc[a], pw[a]
         b = bbase[a]
         l0 = SENTINEL
         for t in range(lo[a], hi[a] + 1):
             q = P + t
             x = w0[t] - nz * n0[t]
+            d = (t - c0) * q0
+            x -= lam * (d * d if d * d < cap else cap)
             x = floor if x < floor else x
             v = rp[q - g0] + x
             u0 = v > l0
@@ -131,7 +144,7 @@ def _dp_fast(w, n, event_set, noise, floor, lo, hi, gaps, pad, bits, bbase, rows
 
 
 @numba.njit(cache=True, nogil=True)
-def _backtrack_bits(bits, bbase, w, n, event_set, noise, floor, gaps, hi_last):
+def _backtrack_bits(bits, bbase, w, n, event_set, noise, floor, gaps, hi_last, pc, pw, lam, cap):
     """Frames from the rise bits: event i is at the last t where F_i rose; −2−t if its
     W there was below the skip floor (a skip that keeps its frame)."""
     n_ev = len(event_set)
@@ -144,6 +157,8 @@ def _backtrack_bits(bits, bbase, w, n, event_set, noise, floor, gaps, hi_last):
             continue
         s = event_set[i]
         x = w[s, t] - noise * n[s, t]
+        d = (t - pc[i]) * pw[i]
+        x -= lam * (d * d if d * d < cap else cap)
         frames[i] = -2 - t if x < floor else t
         t -= gaps[i]
         i -= 1
@@ -196,6 +211,30 @@ def _meet(ff, gb, pad, lo_m, hi_m, g_next, T):
     return arg, best
 
 
+class TimePrior:
+    """Where each event is expected (frame `center`, NaN/any where `inv_width` is 0) and
+    how sharply: the DP subtracts `lam`·min(((t − center)·inv_width)², `cap`) from W_i(t).
+    Why: W alone cannot tell a soft note buried in a pedalled sustain from the partials of
+    its neighbours, but a player's local tempo changes slowly; a cap keeps a clear rise
+    far from the expectation (a real rubato or pause) able to win."""
+
+    def __init__(self, center: np.ndarray, inv_width: np.ndarray, lam: float, cap: float) -> None:
+        c = np.asarray(center, dtype=np.float64)
+        q = np.asarray(inv_width, dtype=np.float64)
+        ok = np.isfinite(c) & np.isfinite(q)
+        self.center = np.where(ok, c, 0.0)
+        self.inv_width = np.where(ok, q, 0.0)
+        self.lam, self.cap = float(lam), float(cap)
+
+    @classmethod
+    def none(cls, ne: int) -> "TimePrior":
+        return cls(np.zeros(ne), np.zeros(ne), 0.0, 0.0)
+
+    def arrays(self):
+        return (np.ascontiguousarray(self.center), np.ascontiguousarray(self.inv_width),
+                self.lam, self.cap)
+
+
 _POOL = None
 SPLIT_MIN_CELLS = 2_000_000  # below this, one thread (the split costs a thread hop)
 
@@ -209,16 +248,17 @@ def _pool():
     return _POOL
 
 
-def _run_half(w, n, es, noise, floor, lo, hi, gaps, pad):
+def _run_half(w, n, es, noise, floor, lo, hi, gaps, pad, pr):
     bbase, size = _bit_layout(lo, hi)
     bits = np.empty(size, dtype=np.uint8)
     rows = np.full((GROUP + 1, pad + w.shape[1]), SENTINEL)
-    p = _dp_fast(w, n, es, noise, floor, lo, hi, gaps, pad, bits, bbase, rows)
+    p = _dp_fast(w, n, es, noise, floor, lo, hi, gaps, pad, bits, bbase, rows, *pr)
     return bits, bbase, rows, p, pad
 
 
 def solve_dp(w: np.ndarray, n: np.ndarray, event_set: np.ndarray, noise: float,
-             skip_cost: float | None, gap, split: bool | None = None) -> tuple[np.ndarray, float]:
+             skip_cost: float | None, gap, split: bool | None = None,
+             prior: "TimePrior | None" = None) -> tuple[np.ndarray, float]:
     """Best frames (−1 = skipped) and the optimum value Σ max(W_i, −skip).
 
     `gap` (frames, ≥ 1) is one number or one per event: `gap[i]` is the least distance
@@ -231,7 +271,10 @@ def solve_dp(w: np.ndarray, n: np.ndarray, event_set: np.ndarray, noise: float,
     at once on two threads — the first half of the events forward in time, the second
     half backward (the same kernel on time-reversed views) — and joined at the middle
     event's best frame: the same optimum (up to the rounding of the sum's order; ties
-    between equally good paths may be broken differently)."""
+    between equally good paths may be broken differently).
+
+    `prior` (a `TimePrior`) subtracts from each event's W its distance from an expected
+    frame: W_i(t) − λ·min(((t − c_i)/σ_i)², cap) — the tempo-continuity term."""
     ne = len(event_set)
     T = w.shape[1]
     gaps, lo, hi = _windows(ne, T, gap)
@@ -244,9 +287,10 @@ def solve_dp(w: np.ndarray, n: np.ndarray, event_set: np.ndarray, noise: float,
     if split is None:
         split = ne >= 2 * GROUP and float(np.sum(hi - lo + 1)) >= SPLIT_MIN_CELLS
     pad = int(gaps.max()) + 1
+    pr = (prior or TimePrior.none(ne)).arrays()
     if not split or ne < 2:
-        bits, bbase, rows, p, pad = _run_half(w, n, es, noise, floor, lo, hi, gaps, pad)
-        coded = _backtrack_bits(bits, bbase, w, n, es, noise, floor, gaps, int(hi[-1]))
+        bits, bbase, rows, p, pad = _run_half(w, n, es, noise, floor, lo, hi, gaps, pad, pr)
+        coded = _backtrack_bits(bits, bbase, w, n, es, noise, floor, gaps, int(hi[-1]), *pr)
         return np.where(coded >= 0, coded, -1), float(rows[p, pad + hi[-1]])
     m = ne // 2 - 1  # events 0..m forward, m+1..ne−1 backward
     rb = np.arange(ne - 1, m, -1)  # the backward half, in its (reversed) order
@@ -255,15 +299,20 @@ def solve_dp(w: np.ndarray, n: np.ndarray, event_set: np.ndarray, noise: float,
     gb[1:] = gaps[rb[:-1]]
     wr, nr = w[:, ::-1], n[:, ::-1]
     lo_b, hi_b = (T - 1) - hi[rb], (T - 1) - lo[rb]
-    back = _pool().submit(_run_half, wr, nr, es[rb], noise, floor, lo_b, hi_b, gb, pad)
+    pc, pw, lam, cap = pr
+    pr_f = (pc[:m + 1], pw[:m + 1], lam, cap)
+    pr_b = (np.ascontiguousarray((T - 1) - pc[rb]), np.ascontiguousarray(pw[rb]), lam, cap)
+    back = _pool().submit(_run_half, wr, nr, es[rb], noise, floor, lo_b, hi_b, gb, pad, pr_b)
     f_bits, f_base, f_rows, f_p, _ = _run_half(w, n, es[:m + 1], noise, floor, lo[:m + 1],
-                                               hi[:m + 1], gaps[:m + 1], pad)
+                                               hi[:m + 1], gaps[:m + 1], pad, pr_f)
     b_bits, b_base, b_rows, b_p, _ = back.result()
     g_next = int(gaps[m + 1])
     t_m, value = _meet(f_rows[f_p], b_rows[b_p], pad, int(lo[m]), int(hi[m]), g_next, T)
     coded = np.empty(ne, dtype=np.int64)
-    coded[:m + 1] = _backtrack_bits(f_bits, f_base, w, n, es[:m + 1], noise, floor, gaps[:m + 1], t_m)
-    cb = _backtrack_bits(b_bits, b_base, wr, nr, es[rb], noise, floor, gb, T - 1 - t_m - g_next)
+    coded[:m + 1] = _backtrack_bits(f_bits, f_base, w, n, es[:m + 1], noise, floor, gaps[:m + 1], t_m,
+                                    *pr_f)
+    cb = _backtrack_bits(b_bits, b_base, wr, nr, es[rb], noise, floor, gb, T - 1 - t_m - g_next,
+                         *pr_b)
     coded[rb] = np.where(cb >= 0, (T - 1) - cb, -2 - ((T - 1) - (-2 - cb)))
     return np.where(coded >= 0, coded, -1), float(value)
 

@@ -19,12 +19,13 @@ from workbench.errors import InputError
 from workbench.model import Onsets, Recording, Score
 from workbench.stages import Param, Problem, Progress, Stage, StageResult
 
-from .dp import solve_dp
+from .dp import TimePrior, solve_dp
 from .features import ANALYSIS_RATE, MIDI_HI, MIDI_LO, Features, compute_features, to_analysis_rate
 from .refine import margins, refine_frames, roll_onsets
-from .tempo import tempo_check
+from .tempo import expected_times, tempo_check
 
 FINE_HOP = 128  # samples at the analysis rate: 5.8 ms
+PRIOR_CAP = 4.0  # the tempo prior's penalty stops growing two widths from the expectation
 ROLL_LEAD_MS = 12.0  # a roll's earlier note must lead the chord's onset by more than this
 
 
@@ -39,19 +40,29 @@ class OnsetParams:
     skip_below: Annotated[float, Param(
         "an event is skipped where the weight W it can take between its neighbours stays "
         "below this (W is ~1 at a clear onset, ~0 where nothing of the event rises); "
-        "a skipped event scores this instead of W", min=-1.0, max=1.0, step=0.01,
-        live=True)] = 0.0
+        "a skipped event scores this instead of W (below 0: a skip costs, so a repeated "
+        "chord cannot drop two strikes to sit on a louder one)", min=-1.0, max=1.0, step=0.01,
+        live=True)] = -0.15
     min_gap_ms: Annotated[float, Param(
         "minimum time between consecutive onsets", unit="ms", min=0.0, max=500.0,
         live=True)] = 20.0
     score_gap_share: Annotated[float, Param(
         "events the score puts far apart must be at least this share of their score "
         "distance apart (the score stretched to the audio's length); 0 = min gap only",
-        min=0.0, max=0.9, step=0.05, live=True)] = 0.35
+        min=0.0, max=0.9, step=0.05, live=True)] = 0.5
     tempo_check: Annotated[bool, Param(
         "after the DP, events placed far from the time their neighbours' local tempo "
         "expects are solved again with a band prior (a wrong note with the next event's "
         "pitch must not pull that event onto itself)", live=True)] = True
+    tempo_prior: Annotated[float, Param(
+        "tempo continuity: after a first DP, every event is solved again with its distance "
+        "from the time its neighbours' local tempo expects subtracted from W (weight of a "
+        "miss by one width); 0 = off", min=0.0, max=5.0, step=0.05, live=True)] = 0.0
+    tempo_prior_share: Annotated[float, Param(
+        "tempo continuity: the width, as a share of the event's shorter local gap",
+        min=0.05, max=2.0, step=0.05, live=True)] = 0.25
+    tempo_prior_min_ms: Annotated[float, Param(
+        "tempo continuity: the least width", unit="ms", min=5.0, max=500.0, live=True)] = 30.0
     low_confidence: Annotated[float, Param(
         "events with a confidence below this are listed as problems", min=0.0, max=1.0,
         step=0.05, live=True)] = 0.3
@@ -66,9 +77,9 @@ class OnsetParams:
         max=60.0)] = 17.4
     window: Annotated[int, Param("STFT window of the DP features", unit="samples at 22.05 kHz",
                                  choices=(1024, 2048, 4096, 8192))] = 2048
-    refine_window: Annotated[int, Param("STFT window of the refinement (short: sharp in time)",
+    refine_window: Annotated[int, Param("STFT window of the refinement (shorter: sharper in time, noisier on soft notes)",
                                         unit="samples at 22.05 kHz",
-                                        choices=(256, 512, 1024, 2048))] = 1024
+                                        choices=(256, 512, 1024, 2048, 4096))] = 1024
     refine_before_ms: Annotated[float, Param("refinement looks this far before the DP frame",
                                              unit="ms", min=0.0, max=200.0, live=True)] = 30.0
     refine_after_ms: Annotated[float, Param("refinement looks this far after the DP frame",
@@ -143,7 +154,7 @@ class OnsetDP(Stage):
 
     name = "onset_dp"
     title = "Onsets in the audio from the score (DP)"
-    version = "3"  # 3: roll detection per pitch, tempo check
+    version = "4"  # 4: score gap share 0.5, a skip costs 0.15, tempo prior (off)
     inputs = ("audio", "score")
     outputs = ("onsets",)
     Params = OnsetParams
@@ -211,6 +222,9 @@ class OnsetDP(Stage):
         if params.tempo_check and prepared.nominal_gap_s is not None:
             frames, moved = tempo_check(frames, f.w, f.n, f.event_set, params.noise, skip, gap,
                                         np.cumsum(prepared.nominal_gap_s), f.hop_s)
+        if params.tempo_prior > 0 and prepared.nominal_gap_s is not None:
+            prior = tempo_prior(frames, np.cumsum(prepared.nominal_gap_s), f.hop_s, params)
+            frames, value = solve_dp(f.w, f.n, f.event_set, params.noise, skip, gap, prior=prior)
         progress(0.5, "refining")
         fh = f.fine_hop_s * 1000.0
         pos = refine_frames(frames, gap * f.pool // 2, f.g_fine, prepared.pitch_idx, prepared.pitch_ptr, f.pool,
@@ -263,6 +277,26 @@ class OnsetDP(Stage):
         if prepared.grouping:
             report["score_grouping"] = prepared.grouping
         return StageResult(outputs={"onsets": onsets}, report=report, problems=problems)
+
+
+def tempo_prior(frames: np.ndarray, nominal_s: np.ndarray, hop_s: float,
+                params: OnsetParams) -> TimePrior:
+    """The tempo-continuity prior of the second DP: each event's expected frame from its
+    neighbours' placements (`tempo.expected_times`, the event itself left out) and a
+    width of `tempo_prior_share` of its shorter local gap (at least
+    `tempo_prior_min_ms`); events with too few placed neighbours get none."""
+    t = np.where(frames >= 0, (frames.astype(np.float64) - 0.5) * hop_s, np.nan)
+    exp, slope = expected_times(t, nominal_s)
+    prev_g = np.diff(nominal_s, prepend=nominal_s[0])
+    next_g = np.append(prev_g[1:], np.inf)
+    prev_g = np.where(prev_g > 0, prev_g, np.inf)
+    short = np.minimum(prev_g, next_g)
+    short = np.where(np.isfinite(short), short, 0.0)
+    local = np.where(np.isfinite(slope), slope, np.nan) * short
+    width = np.maximum(params.tempo_prior_share * local, params.tempo_prior_min_ms / 1000.0)
+    center = exp / hop_s + 0.5
+    inv = np.where(np.isfinite(center) & np.isfinite(width), hop_s / width, 0.0)
+    return TimePrior(center, inv, params.tempo_prior, PRIOR_CAP)
 
 
 def event_gaps(prepared: PreparedOnsets, params: OnsetParams) -> np.ndarray:
