@@ -228,7 +228,10 @@ class TimePrior:
 
     @classmethod
     def none(cls, ne: int) -> "TimePrior":
-        return cls(np.zeros(ne), np.zeros(ne), 0.0, 0.0)
+        p = cls.__new__(cls)
+        p.center = p.inv_width = np.zeros(ne)
+        p.lam = p.cap = 0.0
+        return p
 
     def arrays(self):
         return (np.ascontiguousarray(self.center), np.ascontiguousarray(self.inv_width),

@@ -25,6 +25,8 @@ from .refine import margins, refine_frames, roll_onsets
 from .tempo import expected_times, tempo_check
 
 FINE_HOP = 128  # samples at the analysis rate: 5.8 ms
+TEMPO_FIT_SHARE, TEMPO_FIT_MIN_S, TEMPO_FIT_ZERO = 0.35, 0.04, 3.0  # confidence: fit to the tempo
+SEL_REACH = 3  # selectivity: the most in-band share of the rise within this many frames
 PRIOR_CAP = 4.0  # the tempo prior's penalty stops growing two widths from the expectation
 ROLL_LEAD_MS = 12.0  # a roll's earlier note must lead the chord's onset by more than this
 
@@ -77,7 +79,7 @@ class OnsetParams:
         max=60.0)] = 17.4
     window: Annotated[int, Param("STFT window of the DP features", unit="samples at 22.05 kHz",
                                  choices=(1024, 2048, 4096, 8192))] = 2048
-    refine_window: Annotated[int, Param("STFT window of the refinement (shorter: sharper in time, noisier on soft notes)",
+    refine_window: Annotated[int, Param("STFT window of the refinement (short: sharp in time)",
                                         unit="samples at 22.05 kHz",
                                         choices=(256, 512, 1024, 2048, 4096))] = 1024
     refine_before_ms: Annotated[float, Param("refinement looks this far before the DP frame",
@@ -154,7 +156,7 @@ class OnsetDP(Stage):
 
     name = "onset_dp"
     title = "Onsets in the audio from the score (DP)"
-    version = "4"  # 4: score gap share 0.5, a skip costs 0.15, tempo prior (off)
+    version = "4"  # 4: score gap share 0.5, a skip costs 0.15, tempo fit in the confidence
     inputs = ("audio", "score")
     outputs = ("onsets",)
     Params = OnsetParams
@@ -241,13 +243,16 @@ class OnsetDP(Stage):
         raw_rise = np.full(len(frames), np.nan)
         raw_rise[placed] = f.w[f.event_set[placed], frames[placed]] * f.w_scale[f.event_set[placed]]
         sel = np.full(len(frames), np.nan)
-        if f.inside is not None:
-            for i in np.flatnonzero(placed):
-                s_ = f.event_set[i]
-                t_ = frames[i]
-                ins = float(f.inside[s_, max(t_ - 3, 0):t_ + 4].astype(np.float32).max())
-                sel[i] = ins / max(float(f.coverage[s_]), 1e-6)
+        if f.inside is not None and placed.any():
+            ii = np.flatnonzero(placed)
+            s_ = f.event_set[ii]
+            cols = np.clip(frames[ii][:, None] + np.arange(-SEL_REACH, SEL_REACH + 1)[None, :], 0,
+                           f.frames - 1)  # the frames around each onset (clipped at the ends)
+            ins = f.inside[s_[:, None], cols].astype(np.float32).max(axis=1)
+            sel[ii] = ins / np.maximum(f.coverage[s_], 1e-6)
         conf = _confidence(chosen, alt, raw_rise, sel)
+        if prepared.nominal_gap_s is not None:
+            conf *= tempo_fit(times, np.cumsum(prepared.nominal_gap_s))
         skipped = ~placed
         conf[skipped] = 0.0
         onsets = Onsets(prepared.events.copy(), times, list(prepared.pitches), conf, skipped,
@@ -277,6 +282,32 @@ class OnsetDP(Stage):
         if prepared.grouping:
             report["score_grouping"] = prepared.grouping
         return StageResult(outputs={"onsets": onsets}, report=report, problems=problems)
+
+
+def tempo_fit(times: np.ndarray, nominal_s: np.ndarray) -> np.ndarray:
+    """Per event in [0, 1]: how well its time fits its neighbours' local tempo — 1 within
+    `TEMPO_FIT_SHARE` of its shorter local gap (at least `TEMPO_FIT_MIN_S`) of the time
+    either both sides or one side alone expect (a pause the score does not show breaks
+    one side only), falling linearly to 0 at `TEMPO_FIT_ZERO` times that. Why: an event
+    the DP put on a neighbour's partials or a wrong note sits off the time map even when
+    its own rise looks clear; W's margin alone cannot see that. 1 where too few
+    neighbours are placed to say."""
+    dev = np.full(len(times), np.inf)
+    slope = None
+    for side in ("both", "left", "right"):
+        e, sl = expected_times(times, nominal_s, side=side)
+        if slope is None:
+            slope = sl
+        dev = np.fmin(dev, np.abs(times - e))
+    prev_g = np.diff(nominal_s, prepend=nominal_s[0])
+    next_g = np.append(prev_g[1:], np.inf)
+    prev_g = np.where(prev_g > 0, prev_g, np.inf)
+    short = np.minimum(prev_g, next_g)
+    short = np.where(np.isfinite(short), short, 0.0)
+    local = np.where(np.isfinite(slope), slope, 0.0) * short
+    tol = np.maximum(TEMPO_FIT_SHARE * local, TEMPO_FIT_MIN_S)
+    fit = np.clip((TEMPO_FIT_ZERO * tol - dev) / ((TEMPO_FIT_ZERO - 1.0) * tol), 0.0, 1.0)
+    return np.where(np.isfinite(dev), fit, 1.0)
 
 
 def tempo_prior(frames: np.ndarray, nominal_s: np.ndarray, hop_s: float,

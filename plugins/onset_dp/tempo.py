@@ -23,9 +23,13 @@ only where an event is suspect (~1–7 ms per solve for 1,000+ events).
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from .dp import solve_dp
+
+
+SIDES = {"both": 0, "left": 1, "right": 2}
 
 
 def expected_times(times: np.ndarray, nominal: np.ndarray, m: int = 6,
@@ -33,29 +37,51 @@ def expected_times(times: np.ndarray, nominal: np.ndarray, m: int = 6,
     """(expected time, local tempo in audio s per score s) of every event from its
     neighbours' times (NaN = not placed; the event itself is left out; NaN where fewer
     than 4 neighbours are placed): the `m` before and after it, or only those on one
-    `side` ("left", "right"). Vectorised over events: an (n × 2m) neighbour table."""
+    `side` ("left", "right"). Compiled (`_expected`): it runs on every solve."""
+    t = np.ascontiguousarray(times, dtype=np.float64)
+    p = np.ascontiguousarray(nominal, dtype=np.float64)
+    return _expected(t, p, int(m), SIDES[side])
+
+
+@numba.njit(cache=True)
+def _expected(times, nominal, m, side):
     n = len(times)
-    left, right = np.arange(-m, 0), np.arange(1, m + 1)
-    offs = {"both": np.concatenate([left, right]), "left": left, "right": right}[side]
-    idx = np.arange(n)[:, None] + offs[None, :]
-    inside = (idx >= 0) & (idx < n)
-    idx = np.clip(idx, 0, n - 1)
-    tj = np.where(inside, times[idx], np.nan)
-    pj = np.where(inside, nominal[idx], np.nan)
-    a, b = np.triu_indices(len(offs), 1)
-    dp = pj[:, b] - pj[:, a]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        sl = np.where(dp > 1e-9, (tj[:, b] - tj[:, a]) / dp, np.nan)
-        enough = np.sum(np.isfinite(tj), axis=1) >= min(4, len(offs))
-        slope = np.full(n, np.nan)
-        rows = enough & np.any(np.isfinite(sl), axis=1)
-        if rows.any():
-            slope[rows] = np.nanmedian(sl[rows], axis=1)
-        slope[~(slope > 0)] = np.nan
-        exp = np.full(n, np.nan)
-        ok = np.isfinite(slope)
-        if ok.any():
-            exp[ok] = np.nanmedian(tj[ok] + slope[ok, None] * (nominal[ok, None] - pj[ok]), axis=1)
+    exp = np.full(n, np.nan)
+    slope = np.full(n, np.nan)
+    width = m if side else 2 * m
+    need = min(4, width)
+    tj = np.empty(width)
+    pj = np.empty(width)
+    sl = np.empty(width * (width - 1) // 2)
+    ev = np.empty(width)
+    for i in range(n):
+        k = 0
+        lo = i - m if side != 2 else i + 1
+        hi = i + m if side != 1 else i - 1
+        for j in range(lo, hi + 1):
+            if j == i or j < 0 or j >= n or not np.isfinite(times[j]):
+                continue
+            tj[k] = times[j]
+            pj[k] = nominal[j]
+            k += 1
+        if k < need:
+            continue
+        c = 0
+        for a in range(k):
+            for b in range(a + 1, k):
+                d = pj[b] - pj[a]
+                if d > 1e-9:
+                    sl[c] = (tj[b] - tj[a]) / d
+                    c += 1
+        if c == 0:
+            continue
+        s_ = np.median(sl[:c])
+        if not s_ > 0:
+            continue
+        slope[i] = s_
+        for a in range(k):
+            ev[a] = tj[a] + s_ * (nominal[i] - pj[a])
+        exp[i] = np.median(ev[:k])
     return exp, slope
 
 
