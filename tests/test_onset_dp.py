@@ -521,3 +521,29 @@ def test_repeated_chords_with_a_missing_note_do_not_slip(seed):
     o = run(rec, score).outputs["onsets"]
     err = np.abs(np.where(o.skipped, np.inf, o.times_s) - truth)
     assert np.mean(err <= 0.050) >= 0.95 and _longest_run(err > 0.100) == 0
+
+
+@pytest.mark.parametrize("split", [False, True])
+def test_time_prior_is_the_penalised_weight(split):
+    # the DP with a tempo prior is the DP on each event's W minus its penalty, on both
+    # the one-thread and the two-ended (split) path
+    from pianocg_plugins.onset_dp.dp import TimePrior
+
+    rng = np.random.default_rng(5)
+    ne, T, ns = 13, 120, 4
+    w = rng.random((ns, T)).astype(np.float32)
+    n = rng.random((ns, T)).astype(np.float32)
+    es = rng.integers(0, ns, ne)
+    center = np.sort(rng.uniform(0, T, ne))
+    inv = rng.uniform(0.05, 0.3, ne)
+    inv[3] = 0.0  # an event without a prior
+    prior = TimePrior(center, inv, 0.7, 4.0)
+    t = np.arange(T)
+    d = (t[None, :] - center[:, None]) * inv[:, None]
+    wp = (w[es].astype(np.float64) - 0.3 * n[es] - 0.7 * np.minimum(d * d, 4.0)).astype(np.float32)
+    frames, value = solve_dp(w, n, es, 0.3, 0.1, 3, split=split, prior=prior)
+    ref, ref_value = solve_dp_reference(wp, np.zeros_like(wp), np.arange(ne), 0.0, 0.1, 3)
+    assert value == pytest.approx(ref_value, abs=1e-4)
+    assert path_value(wp, np.zeros_like(wp), np.arange(ne), 0.0, 0.1, frames) == pytest.approx(ref_value, abs=1e-4)
+    plain, _ = solve_dp(w, n, es, 0.3, 0.1, 3, split=split)
+    assert not np.array_equal(plain, frames)  # the prior moved something
