@@ -193,8 +193,11 @@ def run_synctoolbox(take: Take) -> tuple[np.ndarray, float]:
     return per_event(take, ticks, t_ev), dt
 
 
-def solve_speed(take: Take, repeats: int = 5) -> tuple[int, float]:
-    """(events, median seconds of one solve — W, DP, checks, refinement, confidence) on a take."""
+def solve_speed(take: Take, repeats: int = 5) -> tuple[int, float, float]:
+    """(events, median wall seconds, median CPU seconds of one solve — W, DP, checks,
+    refinement, confidence) on a take, the noise moved each time as the slider does. CPU
+    time (all threads of the process) beside wall: on a shared machine the wall time is
+    mostly waiting for a core."""
     from pianocg_plugins.onset_dp import OnsetDP
     from workbench.io import read_audio, read_score
     from workbench.stages import Progress, make_params
@@ -202,13 +205,14 @@ def solve_speed(take: Take, repeats: int = 5) -> tuple[int, float]:
     st = OnsetDP()
     p = make_params(st.Params, {})
     prepared = st.prepare({"audio": read_audio(take.audio), "score": read_score(take.score)}, p, Progress())
-    ts = []
+    ts, cs = [], []
     for k in range(repeats):
         params = make_params(st.Params, {"noise": p.noise * (0.5 + 0.25 * k)})
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         st.solve(prepared, params, Progress())
         ts.append(time.perf_counter() - t0)
-    return len(prepared.events), float(np.median(ts))
+        cs.append(time.process_time() - c0)
+    return len(prepared.events), float(np.median(ts)), float(np.median(cs))
 
 
 def fmt(f: Figures) -> str:
@@ -283,10 +287,12 @@ def main(argv=None) -> int:
           f"of them off")
 
     biggest = max(takes, key=lambda t: len(t.ticks))
-    n_ev, solve_s = solve_speed(biggest)
+    n_ev, solve_s, solve_cpu = solve_speed(biggest)
     per_1000 = solve_s * 1000.0 / n_ev * 1000.0
+    cpu_1000 = solve_cpu * 1000.0 / n_ev * 1000.0
     print(f"\none solve (W, DP, checks, refinement, confidence) on {biggest.name}: {n_ev} events, "
-          f"median {solve_s * 1000:.1f} ms -> {per_1000:.1f} ms per 1,000 events (target <= 50)")
+          f"median {solve_s * 1000:.1f} ms -> {per_1000:.1f} ms per 1,000 events (target <= 50); "
+          f"CPU {solve_cpu * 1000:.1f} ms -> {cpu_1000:.1f} ms per 1,000 events")
 
     print("\ndone-when:")
     cl = [r for r in rows if r["take"].mic == "Cl"]

@@ -192,6 +192,48 @@ def test_large_problem_splits_and_matches_reference():
     assert value == pytest.approx(v_ref, rel=1e-12)
 
 
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_banded_dp_equals_full_dp_under_tempo_drift(seed):
+    """The band around the score's time map never cuts off the true path: a performance
+    that drifts (hurries by a third, then slows down) far from the linear map, with noise
+    rises everywhere and a wrong-time decoy per event, gives the full DP's frames and
+    value; a band too narrow for the drift falls back to the full DP (same result)."""
+    from pianocg_plugins.onset_dp import dp
+
+    rng = np.random.default_rng(seed)
+    ne, T = 300, 9000
+    nominal = np.arange(ne) * 20.0 + 100.0  # the score's time map (frames)
+    u = np.arange(ne) / ne
+    true = 100.0 + np.cumsum(np.r_[0.0, 20.0 * (1.0 - 0.35 * np.sin(2 * np.pi * u[1:]))])
+    true = np.round(true).astype(int)
+    assert np.abs(true - nominal).max() > 300  # far off the linear map
+    w = rng.normal(0, 0.3, (ne, T)).astype(np.float32)
+    w[np.arange(ne), true] += 2.0
+    decoy = np.clip(true + rng.integers(-40, 40, ne), 0, T - 1)
+    w[np.arange(ne), decoy] += 1.5
+    n = rng.uniform(0, 1, (ne, T)).astype(np.float32)
+    gap = np.full(ne, 10)
+    for skip in (None, 0.15):
+        f_full, v_full = solve_dp(w, n, np.arange(ne), 0.3, skip, gap)
+        gaps, lo, hi = dp._windows(ne, T, gap)
+        for half in (1000, 800, 300, 50):  # 300, 50: the drift leaves the band
+            f_band, v_band = solve_dp(w, n, np.arange(ne), 0.3, skip, gap, band=(nominal, half))
+            np.testing.assert_array_equal(f_band, f_full)
+            assert v_band == pytest.approx(v_full, rel=1e-12)
+            b_lo, b_hi = dp.band_windows(lo, hi, gaps, nominal, half)
+            f_cut, v_cut = dp._solve_windows(w, n, np.arange(ne), 0.3, skip, gaps, b_lo, b_hi, False, None)
+            if half >= 800:  # the band holds the true path: the banded DP alone is exact
+                np.testing.assert_array_equal(f_cut, f_full)
+            else:  # the band alone would cut it off: the edge check is what restored it
+                assert v_cut < v_full - 1.0
+    # the band's windows keep the shape the kernel reads within
+    gaps, lo, hi = dp._windows(ne, T, gap)
+    b_lo, b_hi = dp.band_windows(lo, hi, gaps, nominal, 600)
+    assert np.all(b_lo >= lo) and np.all(b_hi <= hi) and np.all(b_lo <= b_hi)
+    assert np.all(np.diff(b_lo) >= gaps[1:]) and np.all(np.diff(b_hi) <= gaps[1:])
+    assert np.sum(b_hi - b_lo) < 0.9 * np.sum(hi - lo)  # the band did cut cells
+
+
 def test_dp_skips_an_event_with_no_evidence():
     T = 30
     w = np.zeros((3, T), dtype=np.float32)
@@ -372,6 +414,31 @@ def test_wrong_pitch_equal_to_the_next_event_does_not_pull_it():
         score.events[-1].position - score.events[0].position)
     exp, slope = expected_times(t, nominal)
     assert abs(exp[6] - truth[6]) < abs(t[6] - truth[6]) / 2
+
+
+def test_expected_times_cache_matches_a_full_run():
+    """The cache kept between solves recomputes only events near a changed time; every
+    call gives what a run without it gives (moved events, newly skipped and placed ones,
+    every side), and a different score map is not mixed up with the cached one."""
+    from pianocg_plugins.onset_dp.tempo import expected_times
+
+    rng = np.random.default_rng(3)
+    ne = 400
+    nominal = np.cumsum(rng.uniform(0.05, 0.4, ne))
+    t = nominal * 1.2 + rng.normal(0, 0.01, ne)
+    cache: dict = {}
+    for step in range(6):
+        t = t.copy()
+        k = rng.integers(0, ne, 5)
+        t[k] += rng.normal(0, 0.2, 5)
+        t[rng.integers(0, ne, 2)] = np.nan
+        t[rng.integers(0, ne, 2)] = nominal[0]
+        nom = nominal if step != 4 else nominal * 1.01
+        for side in ("both", "left", "right"):
+            full = expected_times(t, nom, side=side)
+            cached = expected_times(t, nom, side=side, cache=cache, key="x")
+            for a, b in zip(full, cached):
+                np.testing.assert_array_equal(a, b)
 
 
 def test_tempo_check_leaves_a_pause_alone():

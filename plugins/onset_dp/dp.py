@@ -259,9 +259,27 @@ def _run_half(w, n, es, noise, floor, lo, hi, gaps, pad, pr):
     return bits, bbase, rows, p, pad
 
 
+BAND_EDGE = 8  # frames: a banded optimum this close to a band's edge is re-solved in full
+
+
+def band_windows(lo: np.ndarray, hi: np.ndarray, gaps: np.ndarray, center: np.ndarray,
+                 half: int) -> tuple[np.ndarray, np.ndarray]:
+    """Each event's window cut to `center` ± `half` frames, widened just enough that the
+    windows keep the full windows' shape (lo_i ≥ lo_{i−1} + gap_i, hi_i ≥ hi_{i+1} −
+    gap_{i+1}: every read of the previous event's F stays inside what was computed)."""
+    L = lo - lo[0]  # Σ gaps up to each event
+    c = np.where(np.isfinite(center), center, (lo + hi) / 2.0)
+    b_lo = np.maximum(lo, np.floor(c - half).astype(np.int64))
+    b_hi = np.minimum(hi, np.ceil(c + half).astype(np.int64))
+    b_lo = np.maximum.accumulate(b_lo - L) + L
+    b_hi = np.maximum.accumulate((b_hi - L)[::-1])[::-1] + L
+    return np.minimum(b_lo, hi), np.minimum(np.maximum(b_hi, b_lo), hi)
+
+
 def solve_dp(w: np.ndarray, n: np.ndarray, event_set: np.ndarray, noise: float,
              skip_cost: float | None, gap, split: bool | None = None,
-             prior: "TimePrior | None" = None) -> tuple[np.ndarray, float]:
+             prior: "TimePrior | None" = None,
+             band: "tuple[np.ndarray, int] | None" = None) -> tuple[np.ndarray, float]:
     """Best frames (−1 = skipped) and the optimum value Σ max(W_i, −skip).
 
     `gap` (frames, ≥ 1) is one number or one per event: `gap[i]` is the least distance
@@ -277,10 +295,34 @@ def solve_dp(w: np.ndarray, n: np.ndarray, event_set: np.ndarray, noise: float,
     between equally good paths may be broken differently).
 
     `prior` (a `TimePrior`) subtracts from each event's W its distance from an expected
-    frame: W_i(t) − λ·min(((t − c_i)/σ_i)², cap) — the tempo-continuity term."""
+    frame: W_i(t) − λ·min(((t − c_i)/σ_i)², cap) — the tempo-continuity term.
+
+    `band` (centre frame per event, half-width in frames) restricts each event's DP to
+    centre ± half (`band_windows`): the cells — and the time — shrink by the window's
+    width over the band's. The banded optimum is kept only if no event sits within
+    `BAND_EDGE` frames of a band edge that cuts its full window; otherwise the full DP
+    is solved (a band never changes the result where the true path lies inside it)."""
     ne = len(event_set)
     T = w.shape[1]
     gaps, lo, hi = _windows(ne, T, gap)
+    if band is not None:
+        b_lo, b_hi = band_windows(lo, hi, gaps, np.asarray(band[0], dtype=np.float64), int(band[1]))
+        if np.sum(b_hi - b_lo) < 0.9 * np.sum(hi - lo):
+            fr, val = _solve_windows(w, n, event_set, noise, skip_cost, gaps, b_lo, b_hi, False,
+                                     prior, keep=True)  # forward only: the reversed half needs
+            # the full windows' shape the other way round
+            t = np.where(fr >= 0, fr, -2 - fr)
+            cut_lo = (b_lo > lo) & (t < b_lo + BAND_EDGE)
+            cut_hi = (b_hi < hi) & (t > b_hi - BAND_EDGE)
+            if not (cut_lo | cut_hi).any():
+                return np.where(fr >= 0, fr, -1), val
+    fr, val = _solve_windows(w, n, event_set, noise, skip_cost, gaps, lo, hi, split, prior)
+    return fr, val
+
+
+def _solve_windows(w, n, event_set, noise, skip_cost, gaps, lo, hi, split, prior, keep=False):
+    ne = len(event_set)
+    T = w.shape[1]
     allow = skip_cost is not None and np.isfinite(skip_cost)
     floor = -float(skip_cost) if allow else -np.inf
     noise = float(noise)
@@ -293,8 +335,8 @@ def solve_dp(w: np.ndarray, n: np.ndarray, event_set: np.ndarray, noise: float,
     pr = (prior or TimePrior.none(ne)).arrays()
     if not split or ne < 2:
         bits, bbase, rows, p, pad = _run_half(w, n, es, noise, floor, lo, hi, gaps, pad, pr)
-        coded = _backtrack_bits(bits, bbase, w, n, es, noise, floor, gaps, int(hi[-1]), *pr)
-        return np.where(coded >= 0, coded, -1), float(rows[p, pad + hi[-1]])
+        cd = _backtrack_bits(bits, bbase, w, n, es, noise, floor, gaps, int(hi[-1]), *pr)
+        return (cd if keep else np.where(cd >= 0, cd, -1)), float(rows[p, pad + hi[-1]])
     m = ne // 2 - 1  # events 0..m forward, m+1..ne−1 backward
     rb = np.arange(ne - 1, m, -1)  # the backward half, in its (reversed) order
     gb = np.empty(len(rb), dtype=np.int64)
@@ -317,7 +359,7 @@ def solve_dp(w: np.ndarray, n: np.ndarray, event_set: np.ndarray, noise: float,
     cb = _backtrack_bits(b_bits, b_base, wr, nr, es[rb], noise, floor, gb, T - 1 - t_m - g_next,
                          *pr_b)
     coded[rb] = np.where(cb >= 0, (T - 1) - cb, -2 - ((T - 1) - (-2 - cb)))
-    return np.where(coded >= 0, coded, -1), float(value)
+    return (coded if keep else np.where(coded >= 0, coded, -1)), float(value)
 
 
 # ------------------------------------------------- the reference (previous) kernel

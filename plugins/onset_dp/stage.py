@@ -29,6 +29,8 @@ TEMPO_FIT_SHARE, TEMPO_FIT_MIN_S, TEMPO_FIT_ZERO = 0.35, 0.04, 3.0  # confidence
 SEL_REACH = 3  # selectivity: the most in-band share of the rise within this many frames
 PRIOR_CAP = 4.0  # the tempo prior's penalty stops growing two widths from the expectation
 ROLL_LEAD_MS = 12.0  # a roll's earlier note must lead the chord's onset by more than this
+BAND_S = 20.0  # the main DP looks for each event within this of the score's time map (the real
+# takes stray at most 11 s from it)
 
 
 @dataclass
@@ -125,6 +127,8 @@ class PreparedOnsets:
     source: str = ""
     grouping: str = ""  # how the score reader grouped a MIDI file's notes ("tick" / "tolerance")
     params_key: dict = field(default_factory=dict)
+    cache: dict = field(default_factory=dict, repr=False, compare=False)  # what one solve
+    # leaves for the next (the local time maps: `tempo.expected_times`)
 
     def frame_times(self) -> np.ndarray:
         f = self.features
@@ -218,12 +222,17 @@ class OnsetDP(Stage):
         f = prepared.features
         gap = event_gaps(prepared, params)
         skip = -params.skip_below if params.skip else None  # the DP's floor is −skip
-        frames, value = solve_dp(f.w, f.n, f.event_set, params.noise, skip, gap)
+        band = None
+        if prepared.nominal_gap_s is not None:  # the score's time map ± BAND_S (re-solved in
+            # full if the optimum comes near a band's edge)
+            band = (np.cumsum(prepared.nominal_gap_s) / f.hop_s + 0.5, int(np.ceil(BAND_S / f.hop_s)))
+        frames, value = solve_dp(f.w, f.n, f.event_set, params.noise, skip, gap, band=band)
         dp_s = time.perf_counter() - t0
         moved = 0
         if params.tempo_check and prepared.nominal_gap_s is not None:
             frames, moved = tempo_check(frames, f.w, f.n, f.event_set, params.noise, skip, gap,
-                                        np.cumsum(prepared.nominal_gap_s), f.hop_s)
+                                        np.cumsum(prepared.nominal_gap_s), f.hop_s,
+                                        cache=prepared.cache)
         if params.tempo_prior > 0 and prepared.nominal_gap_s is not None:
             prior = tempo_prior(frames, np.cumsum(prepared.nominal_gap_s), f.hop_s, params)
             frames, value = solve_dp(f.w, f.n, f.event_set, params.noise, skip, gap, prior=prior)
@@ -252,7 +261,7 @@ class OnsetDP(Stage):
             sel[ii] = ins / np.maximum(f.coverage[s_], 1e-6)
         conf = _confidence(chosen, alt, raw_rise, sel)
         if prepared.nominal_gap_s is not None:
-            conf *= tempo_fit(times, np.cumsum(prepared.nominal_gap_s))
+            conf *= tempo_fit(times, np.cumsum(prepared.nominal_gap_s), cache=prepared.cache)
         skipped = ~placed
         conf[skipped] = 0.0
         onsets = Onsets(prepared.events.copy(), times, list(prepared.pitches), conf, skipped,
@@ -284,7 +293,7 @@ class OnsetDP(Stage):
         return StageResult(outputs={"onsets": onsets}, report=report, problems=problems)
 
 
-def tempo_fit(times: np.ndarray, nominal_s: np.ndarray) -> np.ndarray:
+def tempo_fit(times: np.ndarray, nominal_s: np.ndarray, cache: dict | None = None) -> np.ndarray:
     """Per event in [0, 1]: how well its time fits its neighbours' local tempo — 1 within
     `TEMPO_FIT_SHARE` of its shorter local gap (at least `TEMPO_FIT_MIN_S`) of the time
     either both sides or one side alone expect (a pause the score does not show breaks
@@ -295,7 +304,7 @@ def tempo_fit(times: np.ndarray, nominal_s: np.ndarray) -> np.ndarray:
     dev = np.full(len(times), np.inf)
     slope = None
     for side in ("both", "left", "right"):
-        e, sl = expected_times(times, nominal_s, side=side)
+        e, sl = expected_times(times, nominal_s, side=side, cache=cache, key="fit")
         if slope is None:
             slope = sl
         dev = np.fmin(dev, np.abs(times - e))

@@ -33,28 +33,57 @@ SIDES = {"both": 0, "left": 1, "right": 2}
 
 
 def expected_times(times: np.ndarray, nominal: np.ndarray, m: int = 6,
-                   side: str = "both") -> tuple[np.ndarray, np.ndarray]:
+                   side: str = "both", cache: dict | None = None,
+                   key: str = "") -> tuple[np.ndarray, np.ndarray]:
     """(expected time, local tempo in audio s per score s) of every event from its
     neighbours' times (NaN = not placed; the event itself is left out; NaN where fewer
     than 4 neighbours are placed): the `m` before and after it, or only those on one
-    `side` ("left", "right"). Compiled (`_expected`): it runs on every solve."""
+    `side` ("left", "right"). Compiled (`_expected`): it runs on every solve.
+
+    `cache` (a dict kept between solves, `key` naming the caller's series): only the
+    events with a neighbour whose time changed since the last call with that key and
+    the same `nominal` are recomputed (a slider move leaves most events where they
+    were); the others keep their values, which are what a full run gives."""
     t = np.ascontiguousarray(times, dtype=np.float64)
     p = np.ascontiguousarray(nominal, dtype=np.float64)
-    return _expected(t, p, int(m), SIDES[side])
+    if cache is None:
+        exp = np.full(len(t), np.nan)
+        slope = np.full(len(t), np.nan)
+        _expected(t, p, int(m), SIDES[side], np.arange(len(t)), exp, slope)
+        return exp, slope
+    ck = (key, int(m), side)
+    old = cache.get(ck)
+    if old is not None and len(old[1]) == len(t) and np.array_equal(old[0], p):
+        same = (old[1] == t) | (np.isnan(old[1]) & np.isnan(t))
+        exp, slope = old[2].copy(), old[3].copy()
+        moved = np.r_[0, np.cumsum(~same)]  # events i with a change within i−m … i+m
+        n = len(t)
+        i = np.arange(n)
+        idx = np.flatnonzero(moved[np.minimum(i + m + 1, n)] - moved[np.maximum(i - m, 0)] > 0)
+    else:
+        exp = np.full(len(t), np.nan)
+        slope = np.full(len(t), np.nan)
+        idx = np.arange(len(t))
+    if len(idx):
+        _expected(t, p, int(m), SIDES[side], idx, exp, slope)
+    cache[ck] = (p.copy(), t.copy(), exp.copy(), slope.copy())
+    return exp, slope
 
 
 @numba.njit(cache=True)
-def _expected(times, nominal, m, side):
+def _expected(times, nominal, m, side, idx, exp, slope):
+    """Fills exp[i], slope[i] for the events i in idx."""
     n = len(times)
-    exp = np.full(n, np.nan)
-    slope = np.full(n, np.nan)
     width = m if side else 2 * m
     need = min(4, width)
     tj = np.empty(width)
     pj = np.empty(width)
     sl = np.empty(width * (width - 1) // 2)
     ev = np.empty(width)
-    for i in range(n):
+    for ii in range(len(idx)):
+        i = idx[ii]
+        exp[i] = np.nan
+        slope[i] = np.nan
         k = 0
         lo = i - m if side != 2 else i + 1
         hi = i + m if side != 1 else i - 1
@@ -88,17 +117,18 @@ def _expected(times, nominal, m, side):
 def tempo_check(frames: np.ndarray, w: np.ndarray, n: np.ndarray, event_set: np.ndarray,
                 noise: float, skip_cost: float | None, gap: np.ndarray, nominal_s: np.ndarray,
                 hop_s: float, *, m: int = 6, tol_share: float = 0.5, tol_min_s: float = 0.04,
-                weight: float = 2.0, span: int = 2, explained: float = 0.6) -> tuple[np.ndarray, int]:
+                weight: float = 2.0, span: int = 2, explained: float = 0.6,
+                cache: dict | None = None) -> tuple[np.ndarray, int]:
     """(frames with suspect runs re-solved under the band prior, number of events moved).
     `frames`: the DP's (−1 = skipped); `gap`: least gaps in frames; `nominal_s`: each
-    event's score time stretched to the audio (seconds)."""
+    event's score time stretched to the audio (seconds); `cache`: see `expected_times`."""
     ne = len(frames)
     T = w.shape[1]
     out = frames.copy()
     if ne < 2 * m:
         return out, 0
     t = np.where(frames >= 0, (frames.astype(np.float64) - 0.5) * hop_s, np.nan)
-    exp, slope = expected_times(t, nominal_s, m)
+    exp, slope = expected_times(t, nominal_s, m, cache=cache, key="check")
     prev_g = np.diff(nominal_s, prepend=nominal_s[0])
     next_g = np.append(prev_g[1:], np.inf)
     prev_g = np.where(prev_g > 0, prev_g, np.inf)
@@ -110,7 +140,7 @@ def tempo_check(frames: np.ndarray, w: np.ndarray, n: np.ndarray, event_set: np.
     # fermata, a breath — breaks one side only, and the events beside it fit the other)
     far = np.isfinite(exp) & np.isfinite(t) & (np.abs(t - exp) > tol)
     for side in ("left", "right"):
-        e_s, _ = expected_times(t, nominal_s, m, side)
+        e_s, _ = expected_times(t, nominal_s, m, side, cache=cache, key="check")
         far &= ~(np.abs(t - e_s) <= explained * tol)
     suspect = np.flatnonzero(far)
     if len(suspect) == 0:
