@@ -230,7 +230,7 @@ def test_banded_dp_equals_full_dp_under_tempo_drift(seed):
     gaps, lo, hi = dp._windows(ne, T, gap)
     b_lo, b_hi = dp.band_windows(lo, hi, gaps, nominal, 600)
     assert np.all(b_lo >= lo) and np.all(b_hi <= hi) and np.all(b_lo <= b_hi)
-    assert np.all(np.diff(b_lo) >= gaps[1:]) and np.all(np.diff(b_hi) <= gaps[1:])
+    assert np.all(np.diff(b_lo) >= gaps[1:]) and np.all(np.diff(b_hi) >= 0)
     assert np.sum(b_hi - b_lo) < 0.9 * np.sum(hi - lo)  # the band did cut cells
 
 

@@ -53,6 +53,7 @@ def _dp_fast(w, n, event_set, noise, floor, lo, hi, gaps, pad, bits, bbase, rows
     F_i rose at t. `rows` ((GROUP+1) × (pad + T), float64) is scratch; returns the index
     of the row holding the last event's F (at rows[p, pad + t])."""
     n_ev = len(event_set)
+    T = w.shape[1]
     P = pad
     nz = noise
     nr = GROUP + 1
@@ -117,6 +118,9 @@ def _dp_fast(w, n, event_set, noise, floor, lo, hi, gaps, pad, bits, bbase, rows
             l3 = v if u3 else l3
             r3[q] = l3
             bits[b + t] = np.uint8(u0) | (np.uint8(u1) << 1) | (np.uint8(u2) << 2) | (np.uint8(u3) << 3)
+        # a banded window may end before the next events read: F carries on past its end
+        for k in range(P + t1 + 1, P + min(hi[min(a + 2 * GROUP - 1, n_ev - 1)], T - 1) + 1):
+            r3[k] = l3
         p = (p + GROUP) % nr
         a += GROUP
     while a < n_ev:  # the last n mod GROUP events, one at a time
@@ -138,20 +142,26 @@ def _dp_fast(w, n, event_set, noise, floor, lo, hi, gaps, pad, bits, bbase, rows
             l0 = v if u0 else l0
             r0[q] = l0
             bits[b + t] = np.uint8(u0)
+        for k in range(P + hi[a] + 1, P + min(hi[min(a + 1, n_ev - 1)], T - 1) + 1):
+            r0[k] = l0
         p = (p + 1) % nr
         a += 1
     return p
 
 
 @numba.njit(cache=True, nogil=True)
-def _backtrack_bits(bits, bbase, w, n, event_set, noise, floor, gaps, hi_last, pc, pw, lam, cap):
+def _backtrack_bits(bits, bbase, gend, w, n, event_set, noise, floor, gaps, hi_last, pc, pw, lam,
+                    cap):
     """Frames from the rise bits: event i is at the last t where F_i rose; −2−t if its
-    W there was below the skip floor (a skip that keeps its frame)."""
+    W there was below the skip floor (a skip that keeps its frame). `gend[i]`: the end of
+    the sweep that computed F_i (it carries on unchanged after it)."""
     n_ev = len(event_set)
     frames = np.full(n_ev, -1, dtype=np.int64)
     i = n_ev - 1
     t = hi_last
     while i >= 0 and t >= 0:
+        if t > gend[i]:
+            t = gend[i]
         if (bits[bbase[i] + t] >> (i % GROUP if i < n_ev - n_ev % GROUP else 0)) & 1 == 0:
             t -= 1
             continue
@@ -182,6 +192,14 @@ def _bit_layout(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, int]:
     sweep_lo = lo.copy()
     sweep_lo[:full] = np.repeat(g_lo, GROUP)
     return start - sweep_lo, int(offs[-1])
+
+
+def _sweep_ends(hi: np.ndarray) -> np.ndarray:
+    ne = len(hi)
+    full = ne - ne % GROUP
+    end = hi.copy()
+    end[:full] = np.repeat(hi[GROUP - 1:full:GROUP], GROUP)
+    return end
 
 
 def _windows(ne: int, T: int, gap) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -256,7 +274,7 @@ def _run_half(w, n, es, noise, floor, lo, hi, gaps, pad, pr):
     bits = np.empty(size, dtype=np.uint8)
     rows = np.full((GROUP + 1, pad + w.shape[1]), SENTINEL)
     p = _dp_fast(w, n, es, noise, floor, lo, hi, gaps, pad, bits, bbase, rows, *pr)
-    return bits, bbase, rows, p, pad
+    return bits, (bbase, _sweep_ends(hi)), rows, p, pad
 
 
 BAND_EDGE = 8  # frames: a banded optimum this close to a band's edge is re-solved in full
@@ -264,15 +282,16 @@ BAND_EDGE = 8  # frames: a banded optimum this close to a band's edge is re-solv
 
 def band_windows(lo: np.ndarray, hi: np.ndarray, gaps: np.ndarray, center: np.ndarray,
                  half: int) -> tuple[np.ndarray, np.ndarray]:
-    """Each event's window cut to `center` ± `half` frames, widened just enough that the
-    windows keep the full windows' shape (lo_i ≥ lo_{i−1} + gap_i, hi_i ≥ hi_{i+1} −
-    gap_{i+1}: every read of the previous event's F stays inside what was computed)."""
+    """Each event's window cut to `center` ± `half` frames, the starts raised where needed
+    so that lo_i ≥ lo_{i−1} + gap_i (every read of the previous event's F below its
+    window is an unreachable sentinel) and the ends nondecreasing (past its end F carries
+    on: `_dp_fast` fills it as far as the next events read)."""
     L = lo - lo[0]  # Σ gaps up to each event
     c = np.where(np.isfinite(center), center, (lo + hi) / 2.0)
     b_lo = np.maximum(lo, np.floor(c - half).astype(np.int64))
     b_hi = np.minimum(hi, np.ceil(c + half).astype(np.int64))
     b_lo = np.maximum.accumulate(b_lo - L) + L
-    b_hi = np.maximum.accumulate((b_hi - L)[::-1])[::-1] + L
+    b_hi = np.maximum.accumulate(b_hi)
     return np.minimum(b_lo, hi), np.minimum(np.maximum(b_hi, b_lo), hi)
 
 
@@ -335,7 +354,7 @@ def _solve_windows(w, n, event_set, noise, skip_cost, gaps, lo, hi, split, prior
     pr = (prior or TimePrior.none(ne)).arrays()
     if not split or ne < 2:
         bits, bbase, rows, p, pad = _run_half(w, n, es, noise, floor, lo, hi, gaps, pad, pr)
-        cd = _backtrack_bits(bits, bbase, w, n, es, noise, floor, gaps, int(hi[-1]), *pr)
+        cd = _backtrack_bits(bits, *bbase, w, n, es, noise, floor, gaps, int(hi[-1]), *pr)
         return (cd if keep else np.where(cd >= 0, cd, -1)), float(rows[p, pad + hi[-1]])
     m = ne // 2 - 1  # events 0..m forward, m+1..ne−1 backward
     rb = np.arange(ne - 1, m, -1)  # the backward half, in its (reversed) order
@@ -354,9 +373,9 @@ def _solve_windows(w, n, event_set, noise, skip_cost, gaps, lo, hi, split, prior
     g_next = int(gaps[m + 1])
     t_m, value = _meet(f_rows[f_p], b_rows[b_p], pad, int(lo[m]), int(hi[m]), g_next, T)
     coded = np.empty(ne, dtype=np.int64)
-    coded[:m + 1] = _backtrack_bits(f_bits, f_base, w, n, es[:m + 1], noise, floor, gaps[:m + 1], t_m,
+    coded[:m + 1] = _backtrack_bits(f_bits, *f_base, w, n, es[:m + 1], noise, floor, gaps[:m + 1], t_m,
                                     *pr_f)
-    cb = _backtrack_bits(b_bits, b_base, wr, nr, es[rb], noise, floor, gb, T - 1 - t_m - g_next,
+    cb = _backtrack_bits(b_bits, *b_base, wr, nr, es[rb], noise, floor, gb, T - 1 - t_m - g_next,
                          *pr_b)
     coded[rb] = np.where(cb >= 0, (T - 1) - cb, -2 - ((T - 1) - (-2 - cb)))
     return (coded if keep else np.where(coded >= 0, coded, -1)), float(value)
