@@ -192,6 +192,48 @@ def test_large_problem_splits_and_matches_reference():
     assert value == pytest.approx(v_ref, rel=1e-12)
 
 
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_banded_dp_equals_full_dp_under_tempo_drift(seed):
+    """The band around the score's time map never cuts off the true path: a performance
+    that drifts (hurries by a third, then slows down) far from the linear map, with noise
+    rises everywhere and a wrong-time decoy per event, gives the full DP's frames and
+    value; a band too narrow for the drift falls back to the full DP (same result)."""
+    from pianocg_plugins.onset_dp import dp
+
+    rng = np.random.default_rng(seed)
+    ne, T = 300, 9000
+    nominal = np.arange(ne) * 20.0 + 100.0  # the score's time map (frames)
+    u = np.arange(ne) / ne
+    true = 100.0 + np.cumsum(np.r_[0.0, 20.0 * (1.0 - 0.35 * np.sin(2 * np.pi * u[1:]))])
+    true = np.round(true).astype(int)
+    assert np.abs(true - nominal).max() > 300  # far off the linear map
+    w = rng.normal(0, 0.3, (ne, T)).astype(np.float32)
+    w[np.arange(ne), true] += 2.0
+    decoy = np.clip(true + rng.integers(-40, 40, ne), 0, T - 1)
+    w[np.arange(ne), decoy] += 1.5
+    n = rng.uniform(0, 1, (ne, T)).astype(np.float32)
+    gap = np.full(ne, 10)
+    for skip in (None, 0.15):
+        f_full, v_full = solve_dp(w, n, np.arange(ne), 0.3, skip, gap)
+        gaps, lo, hi = dp._windows(ne, T, gap)
+        for half in (1000, 800, 300, 50):  # 300, 50: the drift leaves the band
+            f_band, v_band = solve_dp(w, n, np.arange(ne), 0.3, skip, gap, band=(nominal, half))
+            np.testing.assert_array_equal(f_band, f_full)
+            assert v_band == pytest.approx(v_full, rel=1e-12)
+            b_lo, b_hi = dp.band_windows(lo, hi, gaps, nominal, half)
+            f_cut, v_cut = dp._solve_windows(w, n, np.arange(ne), 0.3, skip, gaps, b_lo, b_hi, False, None)
+            if half >= 800:  # the band holds the true path: the banded DP alone is exact
+                np.testing.assert_array_equal(f_cut, f_full)
+            else:  # the band alone would cut it off: the edge check is what restored it
+                assert v_cut < v_full - 1.0
+    # the band's windows keep the shape the kernel reads within
+    gaps, lo, hi = dp._windows(ne, T, gap)
+    b_lo, b_hi = dp.band_windows(lo, hi, gaps, nominal, 600)
+    assert np.all(b_lo >= lo) and np.all(b_hi <= hi) and np.all(b_lo <= b_hi)
+    assert np.all(np.diff(b_lo) >= gaps[1:]) and np.all(np.diff(b_hi) >= 0)
+    assert np.sum(b_hi - b_lo) < 0.9 * np.sum(hi - lo)  # the band did cut cells
+
+
 def test_dp_skips_an_event_with_no_evidence():
     T = 30
     w = np.zeros((3, T), dtype=np.float32)
@@ -276,10 +318,13 @@ def _near_ok(o, truth, targets, after_only=False) -> np.ndarray:
 def test_missing_notes_are_skipped_and_neighbours_hold():
     missing = (6, 9, 14, 19)
     score, rec, truth = make_performance(seed=3, missing=missing)
-    res = run(rec, score)
+    res = run(rec, score, skip_below=0.0)  # skips free: the DP leaves most of them out
     o = res.outputs["onsets"]
     assert set(missing) <= _flagged(res)
-    assert o.skipped[list(missing)].sum() >= 2  # the DP leaves most of them out
+    assert o.skipped[list(missing)].sum() >= 2
+    res_d = run(rec, score)  # the default (a skip costs): flagged all the same, neighbours hold
+    assert set(missing) <= _flagged(res_d)
+    assert _near_ok(res_d.outputs["onsets"], truth, missing).all()
     assert _near_ok(o, truth, missing).all()
     ok = np.setdiff1d(np.arange(len(o)), missing)
     assert not o.skipped[ok].any()
@@ -349,14 +394,18 @@ def test_wrong_pitch_equal_to_the_next_event_does_not_pull_it():
     score, rec, truth = make_performance(seed=8, n_events=28, wrong=wrong, steady=True)
     assert all(score.events[k + 1].pitches == (76,) for k in wrong)
     nxt = np.array([k + 1 for k in wrong])
-    plain = run(rec, score, tempo_check=False).outputs["onsets"]
-    assert np.any(np.abs(plain.times_s[nxt] - truth[nxt]) > 0.1)  # the DP alone is pulled
-    res = run(rec, score)
+    # with free skips and a loose score gap the DP alone is pulled; the tempo check holds it
+    loose = {"score_gap_share": 0.35, "skip_below": 0.0}
+    plain = run(rec, score, tempo_check=False, **loose).outputs["onsets"]
+    assert np.any(np.abs(plain.times_s[nxt] - truth[nxt]) > 0.1)
+    res = run(rec, score, **loose)
     o = res.outputs["onsets"]
     assert res.report["tempo_moved"] >= 1
     assert np.all(np.abs(o.times_s[nxt] - truth[nxt]) <= 0.025), o.times_s[nxt] - truth[nxt]
     ok = np.setdiff1d(np.arange(len(o)), list(wrong))
     assert np.mean(np.abs(o.times_s[ok] - truth[ok]) < 0.025) >= 0.95
+    o = run(rec, score).outputs["onsets"]  # the defaults (a skip costs, a wider score gap)
+    assert np.all(np.abs(o.times_s[nxt] - truth[nxt]) <= 0.025), o.times_s[nxt] - truth[nxt]
     # the local time map is robust: an event moved by a whole gap is still expected where
     # its neighbours' tempo puts it
     t = truth.copy()
@@ -365,6 +414,31 @@ def test_wrong_pitch_equal_to_the_next_event_does_not_pull_it():
         score.events[-1].position - score.events[0].position)
     exp, slope = expected_times(t, nominal)
     assert abs(exp[6] - truth[6]) < abs(t[6] - truth[6]) / 2
+
+
+def test_expected_times_cache_matches_a_full_run():
+    """The cache kept between solves recomputes only events near a changed time; every
+    call gives what a run without it gives (moved events, newly skipped and placed ones,
+    every side), and a different score map is not mixed up with the cached one."""
+    from pianocg_plugins.onset_dp.tempo import expected_times
+
+    rng = np.random.default_rng(3)
+    ne = 400
+    nominal = np.cumsum(rng.uniform(0.05, 0.4, ne))
+    t = nominal * 1.2 + rng.normal(0, 0.01, ne)
+    cache: dict = {}
+    for step in range(6):
+        t = t.copy()
+        k = rng.integers(0, ne, 5)
+        t[k] += rng.normal(0, 0.2, 5)
+        t[rng.integers(0, ne, 2)] = np.nan
+        t[rng.integers(0, ne, 2)] = nominal[0]
+        nom = nominal if step != 4 else nominal * 1.01
+        for side in ("both", "left", "right"):
+            full = expected_times(t, nom, side=side)
+            cached = expected_times(t, nom, side=side, cache=cache, key="x")
+            for a, b in zip(full, cached):
+                np.testing.assert_array_equal(a, b)
 
 
 def test_tempo_check_leaves_a_pause_alone():
@@ -454,3 +528,89 @@ def test_command(perf, tmp_path):
     before = wav.read_bytes()
     assert main(["onsets", str(wav), str(mid), "-o", str(wav)]) == 2
     assert wav.read_bytes() == before
+
+
+def make_repeated_chords(seed: int, n_events: int = 28, drop_event: int | None = None,
+                         drop_note: tuple[int, int] | None = None, sr: int = 22050):
+    """(Score, Recording, truth): a passage of one chord struck again and again (an
+    accompaniment pattern: C3 G3 E4, every fourth strike with a melody note above), the
+    tempo easing slowly, the dynamics uneven, with the pedal down (each tone rings on).
+    `drop_event` is not played at all; `drop_note` (event, pitch) leaves one pitch out."""
+    rng = np.random.default_rng(seed)
+    chord = (48, 55, 64)
+    notes, truth, t = [], [], 0.4
+    for i in range(n_events):
+        ps = chord + ((72 + 2 * (i // 4) % 5,) if i % 4 == 0 else ())
+        for p in ps:
+            notes.append(Note(pitch=p, position=0.5 * i, duration=0.5, id=len(notes)))
+        truth.append(t)
+        t += 0.22 + 0.002 * i + rng.uniform(-0.015, 0.015)
+    score = Score(group_events(notes), title="repeated chords", source="made-in-code", tempo_bpm=120)
+    y = np.zeros(int((t + 1.5) * sr))
+    for e, t0 in zip(score.events, truth):
+        if e.index == drop_event:
+            continue
+        amp = rng.uniform(0.08, 0.3)
+        for k, p in enumerate(e.pitches):
+            if drop_note == (e.index, p):
+                continue
+            s = int(round((t0 + (rng.uniform(0, 0.01) if k else 0.0)) * sr))
+            tone = piano_tone(p, 2.0, sr, amp, rng)
+            y[s:s + len(tone)] += tone[:len(y) - s]
+    y += rng.normal(0, 1e-4, len(y))
+    y = (0.9 * y / np.max(np.abs(y))).astype(np.float32)
+    return score, Recording(y, sr, source="repeated-chords.wav"), np.array(truth)
+
+
+def _longest_run(off: np.ndarray) -> int:
+    best = run_ = 0
+    for o in off:
+        run_ = run_ + 1 if o else 0
+        best = max(best, run_)
+    return best
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_repeated_chords_with_a_missing_note_do_not_slip(seed):
+    # one chord of the passage is not played: the DP must not shift the chords after it
+    # onto their predecessors' strikes (a slip of one event); the missing one is skipped
+    # or sits between its neighbours, everyone else holds
+    gone = 11 + seed
+    score, rec, truth = make_repeated_chords(seed, drop_event=gone)
+    o = run(rec, score).outputs["onsets"]
+    ok = np.setdiff1d(np.arange(len(o)), [gone])
+    err = np.abs(np.where(o.skipped, np.inf, o.times_s) - truth)
+    assert np.mean(err[ok] <= 0.050) >= 0.95
+    assert _longest_run(err[ok] > 0.100) == 0  # no slip at all
+    assert o.skipped[gone] or truth[gone - 1] < o.times_s[gone] < truth[gone + 1]
+    # one pitch left out of a chord: that event is still found, nothing slips
+    score, rec, truth = make_repeated_chords(seed, drop_note=(gone, 55))
+    o = run(rec, score).outputs["onsets"]
+    err = np.abs(np.where(o.skipped, np.inf, o.times_s) - truth)
+    assert np.mean(err <= 0.050) >= 0.95 and _longest_run(err > 0.100) == 0
+
+
+@pytest.mark.parametrize("split", [False, True])
+def test_time_prior_is_the_penalised_weight(split):
+    # the DP with a tempo prior is the DP on each event's W minus its penalty, on both
+    # the one-thread and the two-ended (split) path
+    from pianocg_plugins.onset_dp.dp import TimePrior
+
+    rng = np.random.default_rng(5)
+    ne, T, ns = 13, 120, 4
+    w = rng.random((ns, T)).astype(np.float32)
+    n = rng.random((ns, T)).astype(np.float32)
+    es = rng.integers(0, ns, ne)
+    center = np.sort(rng.uniform(0, T, ne))
+    inv = rng.uniform(0.05, 0.3, ne)
+    inv[3] = 0.0  # an event without a prior
+    prior = TimePrior(center, inv, 0.7, 4.0)
+    t = np.arange(T)
+    d = (t[None, :] - center[:, None]) * inv[:, None]
+    wp = (w[es].astype(np.float64) - 0.3 * n[es] - 0.7 * np.minimum(d * d, 4.0)).astype(np.float32)
+    frames, value = solve_dp(w, n, es, 0.3, 0.1, 3, split=split, prior=prior)
+    ref, ref_value = solve_dp_reference(wp, np.zeros_like(wp), np.arange(ne), 0.0, 0.1, 3)
+    assert value == pytest.approx(ref_value, abs=1e-4)
+    assert path_value(wp, np.zeros_like(wp), np.arange(ne), 0.0, 0.1, frames) == pytest.approx(ref_value, abs=1e-4)
+    plain, _ = solve_dp(w, n, es, 0.3, 0.1, 3, split=split)
+    assert not np.array_equal(plain, frames)  # the prior moved something

@@ -19,13 +19,18 @@ from workbench.errors import InputError
 from workbench.model import Onsets, Recording, Score
 from workbench.stages import Param, Problem, Progress, Stage, StageResult
 
-from .dp import solve_dp
+from .dp import TimePrior, solve_dp
 from .features import ANALYSIS_RATE, MIDI_HI, MIDI_LO, Features, compute_features, to_analysis_rate
 from .refine import margins, refine_frames, roll_onsets
-from .tempo import tempo_check
+from .tempo import expected_times, tempo_check
 
 FINE_HOP = 128  # samples at the analysis rate: 5.8 ms
+TEMPO_FIT_SHARE, TEMPO_FIT_MIN_S, TEMPO_FIT_ZERO = 0.35, 0.04, 3.0  # confidence: fit to the tempo
+SEL_REACH = 3  # selectivity: the most in-band share of the rise within this many frames
+PRIOR_CAP = 4.0  # the tempo prior's penalty stops growing two widths from the expectation
 ROLL_LEAD_MS = 12.0  # a roll's earlier note must lead the chord's onset by more than this
+BAND_S = 20.0  # the main DP looks for each event within this of the score's time map (the real
+# takes stray at most 11 s from it)
 
 
 @dataclass
@@ -39,19 +44,29 @@ class OnsetParams:
     skip_below: Annotated[float, Param(
         "an event is skipped where the weight W it can take between its neighbours stays "
         "below this (W is ~1 at a clear onset, ~0 where nothing of the event rises); "
-        "a skipped event scores this instead of W", min=-1.0, max=1.0, step=0.01,
-        live=True)] = 0.0
+        "a skipped event scores this instead of W (below 0: a skip costs, so a repeated "
+        "chord cannot drop two strikes to sit on a louder one)", min=-1.0, max=1.0, step=0.01,
+        live=True)] = -0.15
     min_gap_ms: Annotated[float, Param(
         "minimum time between consecutive onsets", unit="ms", min=0.0, max=500.0,
         live=True)] = 20.0
     score_gap_share: Annotated[float, Param(
         "events the score puts far apart must be at least this share of their score "
         "distance apart (the score stretched to the audio's length); 0 = min gap only",
-        min=0.0, max=0.9, step=0.05, live=True)] = 0.35
+        min=0.0, max=0.9, step=0.05, live=True)] = 0.5
     tempo_check: Annotated[bool, Param(
         "after the DP, events placed far from the time their neighbours' local tempo "
         "expects are solved again with a band prior (a wrong note with the next event's "
         "pitch must not pull that event onto itself)", live=True)] = True
+    tempo_prior: Annotated[float, Param(
+        "tempo continuity: after a first DP, every event is solved again with its distance "
+        "from the time its neighbours' local tempo expects subtracted from W (weight of a "
+        "miss by one width); 0 = off", min=0.0, max=5.0, step=0.05, live=True)] = 0.0
+    tempo_prior_share: Annotated[float, Param(
+        "tempo continuity: the width, as a share of the event's shorter local gap",
+        min=0.05, max=2.0, step=0.05, live=True)] = 0.25
+    tempo_prior_min_ms: Annotated[float, Param(
+        "tempo continuity: the least width", unit="ms", min=5.0, max=500.0, live=True)] = 30.0
     low_confidence: Annotated[float, Param(
         "events with a confidence below this are listed as problems", min=0.0, max=1.0,
         step=0.05, live=True, main=True)] = 0.3
@@ -68,7 +83,7 @@ class OnsetParams:
                                  choices=(1024, 2048, 4096, 8192))] = 2048
     refine_window: Annotated[int, Param("STFT window of the refinement (short: sharp in time)",
                                         unit="samples at 22.05 kHz",
-                                        choices=(256, 512, 1024, 2048))] = 1024
+                                        choices=(256, 512, 1024, 2048, 4096))] = 1024
     refine_before_ms: Annotated[float, Param("refinement looks this far before the DP frame",
                                              unit="ms", min=0.0, max=200.0, live=True)] = 30.0
     refine_after_ms: Annotated[float, Param("refinement looks this far after the DP frame",
@@ -110,7 +125,10 @@ class PreparedOnsets:
     nominal_gap_s: np.ndarray | None = None  # per event: score distance to the previous one,
     # stretched to the recording's length (seconds; 0 for the first event)
     source: str = ""
+    grouping: str = ""  # how the score reader grouped a MIDI file's notes ("tick" / "tolerance")
     params_key: dict = field(default_factory=dict)
+    cache: dict = field(default_factory=dict, repr=False, compare=False)  # what one solve
+    # leaves for the next (the local time maps: `tempo.expected_times`)
 
     def frame_times(self) -> np.ndarray:
         f = self.features
@@ -142,7 +160,7 @@ class OnsetDP(Stage):
 
     name = "onset_dp"
     title = "Onsets in the audio from the score (DP)"
-    version = "3"  # 3: roll detection per pitch, tempo check
+    version = "4"  # 4: score gap share 0.5, a skip costs 0.15, tempo fit in the confidence
     inputs = ("audio", "score")
     outputs = ("onsets",)
     Params = OnsetParams
@@ -196,7 +214,7 @@ class OnsetDP(Stage):
         return PreparedOnsets(feats, np.array([e.index for e in score.events]), pitches,
                               np.array(idx, dtype=np.int64), np.array(ptr, dtype=np.int64),
                               time.perf_counter() - t0, nominal_gap_s=np.maximum(d, 0.0) * stretch,
-                              source=src)
+                              source=src, grouping=getattr(score, "grouping", ""))
 
     # -------------------------------------------------------------------- solve
     def solve(self, prepared: PreparedOnsets, params: OnsetParams, progress: Progress) -> StageResult:
@@ -204,12 +222,20 @@ class OnsetDP(Stage):
         f = prepared.features
         gap = event_gaps(prepared, params)
         skip = -params.skip_below if params.skip else None  # the DP's floor is −skip
-        frames, value = solve_dp(f.w, f.n, f.event_set, params.noise, skip, gap)
+        band = None
+        if prepared.nominal_gap_s is not None:  # the score's time map ± BAND_S (re-solved in
+            # full if the optimum comes near a band's edge)
+            band = (np.cumsum(prepared.nominal_gap_s) / f.hop_s + 0.5, int(np.ceil(BAND_S / f.hop_s)))
+        frames, value = solve_dp(f.w, f.n, f.event_set, params.noise, skip, gap, band=band)
         dp_s = time.perf_counter() - t0
         moved = 0
         if params.tempo_check and prepared.nominal_gap_s is not None:
             frames, moved = tempo_check(frames, f.w, f.n, f.event_set, params.noise, skip, gap,
-                                        np.cumsum(prepared.nominal_gap_s), f.hop_s)
+                                        np.cumsum(prepared.nominal_gap_s), f.hop_s,
+                                        cache=prepared.cache)
+        if params.tempo_prior > 0 and prepared.nominal_gap_s is not None:
+            prior = tempo_prior(frames, np.cumsum(prepared.nominal_gap_s), f.hop_s, params)
+            frames, value = solve_dp(f.w, f.n, f.event_set, params.noise, skip, gap, prior=prior)
         progress(0.5, "refining")
         fh = f.fine_hop_s * 1000.0
         pos = refine_frames(frames, gap * f.pool // 2, f.g_fine, prepared.pitch_idx, prepared.pitch_ptr, f.pool,
@@ -226,13 +252,16 @@ class OnsetDP(Stage):
         raw_rise = np.full(len(frames), np.nan)
         raw_rise[placed] = f.w[f.event_set[placed], frames[placed]] * f.w_scale[f.event_set[placed]]
         sel = np.full(len(frames), np.nan)
-        if f.inside is not None:
-            for i in np.flatnonzero(placed):
-                s_ = f.event_set[i]
-                t_ = frames[i]
-                ins = float(f.inside[s_, max(t_ - 3, 0):t_ + 4].astype(np.float32).max())
-                sel[i] = ins / max(float(f.coverage[s_]), 1e-6)
+        if f.inside is not None and placed.any():
+            ii = np.flatnonzero(placed)
+            s_ = f.event_set[ii]
+            cols = np.clip(frames[ii][:, None] + np.arange(-SEL_REACH, SEL_REACH + 1)[None, :], 0,
+                           f.frames - 1)  # the frames around each onset (clipped at the ends)
+            ins = f.inside[s_[:, None], cols].astype(np.float32).max(axis=1)
+            sel[ii] = ins / np.maximum(f.coverage[s_], 1e-6)
         conf = _confidence(chosen, alt, raw_rise, sel)
+        if prepared.nominal_gap_s is not None:
+            conf *= tempo_fit(times, np.cumsum(prepared.nominal_gap_s), cache=prepared.cache)
         skipped = ~placed
         conf[skipped] = 0.0
         onsets = Onsets(prepared.events.copy(), times, list(prepared.pitches), conf, skipped,
@@ -259,7 +288,55 @@ class OnsetDP(Stage):
                   "low_confidence": int((placed & (conf < params.low_confidence)).sum()),
                   "median_confidence": float(np.median(conf)) if len(conf) else 0.0,
                   "audio_s": round(f.duration_s, 3)}
+        if prepared.grouping:
+            report["score_grouping"] = prepared.grouping
         return StageResult(outputs={"onsets": onsets}, report=report, problems=problems)
+
+
+def tempo_fit(times: np.ndarray, nominal_s: np.ndarray, cache: dict | None = None) -> np.ndarray:
+    """Per event in [0, 1]: how well its time fits its neighbours' local tempo — 1 within
+    `TEMPO_FIT_SHARE` of its shorter local gap (at least `TEMPO_FIT_MIN_S`) of the time
+    either both sides or one side alone expect (a pause the score does not show breaks
+    one side only), falling linearly to 0 at `TEMPO_FIT_ZERO` times that. Why: an event
+    the DP put on a neighbour's partials or a wrong note sits off the time map even when
+    its own rise looks clear; W's margin alone cannot see that. 1 where too few
+    neighbours are placed to say."""
+    dev = np.full(len(times), np.inf)
+    slope = None
+    for side in ("both", "left", "right"):
+        e, sl = expected_times(times, nominal_s, side=side, cache=cache, key="fit")
+        if slope is None:
+            slope = sl
+        dev = np.fmin(dev, np.abs(times - e))
+    prev_g = np.diff(nominal_s, prepend=nominal_s[0])
+    next_g = np.append(prev_g[1:], np.inf)
+    prev_g = np.where(prev_g > 0, prev_g, np.inf)
+    short = np.minimum(prev_g, next_g)
+    short = np.where(np.isfinite(short), short, 0.0)
+    local = np.where(np.isfinite(slope), slope, 0.0) * short
+    tol = np.maximum(TEMPO_FIT_SHARE * local, TEMPO_FIT_MIN_S)
+    fit = np.clip((TEMPO_FIT_ZERO * tol - dev) / ((TEMPO_FIT_ZERO - 1.0) * tol), 0.0, 1.0)
+    return np.where(np.isfinite(dev), fit, 1.0)
+
+
+def tempo_prior(frames: np.ndarray, nominal_s: np.ndarray, hop_s: float,
+                params: OnsetParams) -> TimePrior:
+    """The tempo-continuity prior of the second DP: each event's expected frame from its
+    neighbours' placements (`tempo.expected_times`, the event itself left out) and a
+    width of `tempo_prior_share` of its shorter local gap (at least
+    `tempo_prior_min_ms`); events with too few placed neighbours get none."""
+    t = np.where(frames >= 0, (frames.astype(np.float64) - 0.5) * hop_s, np.nan)
+    exp, slope = expected_times(t, nominal_s)
+    prev_g = np.diff(nominal_s, prepend=nominal_s[0])
+    next_g = np.append(prev_g[1:], np.inf)
+    prev_g = np.where(prev_g > 0, prev_g, np.inf)
+    short = np.minimum(prev_g, next_g)
+    short = np.where(np.isfinite(short), short, 0.0)
+    local = np.where(np.isfinite(slope), slope, np.nan) * short
+    width = np.maximum(params.tempo_prior_share * local, params.tempo_prior_min_ms / 1000.0)
+    center = exp / hop_s + 0.5
+    inv = np.where(np.isfinite(center) & np.isfinite(width), hop_s / width, 0.0)
+    return TimePrior(center, inv, params.tempo_prior, PRIOR_CAP)
 
 
 def event_gaps(prepared: PreparedOnsets, params: OnsetParams) -> np.ndarray:
