@@ -113,7 +113,8 @@ def test_every_view_shows_content(qtbot, tmp_path, shared):
     assert win.transport.slider.maximum() == int(round(win.timeline.model.duration * 1000))
     # the timeline is shared: every view's cursor follows it
     win.timeline.set_time(2.0)
-    assert win.spectrogram.cursor.value() == pytest.approx(2.0)
+    # the 2D cursors follow at most 10 times a second; the last time always lands
+    qtbot.waitUntil(lambda: win.spectrogram.cursor.value() == pytest.approx(2.0), timeout=3000)
     assert win.score_view.cursor.value() == pytest.approx(2.0)
     assert win.trajectories.time == win.playback.time == pytest.approx(2.0)
     # the bone model plays when an animation is there

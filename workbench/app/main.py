@@ -1153,7 +1153,11 @@ class MainWindow(QMainWindow):
         self.jobs.pool.waitForDone(3000)
         for v in (self._trajectories, self._playback):
             try:
-                if v is not None:
+                if v is None:
+                    continue
+                if hasattr(v, "close_plotters"):
+                    v.close_plotters()
+                else:
                     v.plotter.close()
             except Exception:
                 pass

@@ -194,6 +194,19 @@ class PlaybackView(QWidget):
                                         color=GRADE_RGB[g]) for g in ("green", "amber", "red")]
         self._fast_plotter = fp
 
+    def close_plotters(self) -> None:
+        """Release both render windows (the interactive one and the offscreen raster's)
+        while the display is still there: a render window finalised at interpreter exit,
+        after the X server has gone, ends the process with an X I/O error."""
+        for p in (self._fast_plotter, self.plotter):
+            if p is not None:
+                try:
+                    p.close()
+                except Exception:
+                    pass
+        self._fast_plotter = None
+        self.raster_enabled = False
+
     def _fast_size(self) -> tuple[int, int]:
         s = self.stack.size()
         sc = self.RASTER_SCALE
