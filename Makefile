@@ -31,6 +31,7 @@ $(STAMP): pyproject.toml requirements.lock
 	$(BIN)/python -m pip install -q --require-hashes --no-deps -r requirements.lock
 	$(BIN)/python -m pip install -q --no-deps -e .
 	$(BIN)/python tools/check_lock.py requirements.lock
+	$(BIN)/pianocg warmup
 	touch $(STAMP)
 
 # Refresh the lock from pyproject's ranges (the newest versions they admit today).

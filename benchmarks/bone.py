@@ -13,7 +13,11 @@ largest marker acceleration, and the jump frames (≥ 5 markers leaving constant
 Fingering: the registered `fingering` stage when it is installed, else the plugin's plain
 fallback fingering (the exercise has its textbook fingering).
 
-    .venv/bin/python benchmarks/bone.py [--quick] [--more] [--repeat N]
+    .venv/bin/python benchmarks/bone.py [--quick] [--more] [--repeat N] [--whole]
+
+`--whole` runs only the whole-piece runs of `bone_whole.py` (the whole Maple Leaf Rag and
+a five-minute programme through `pianocg animate`, cold and warm, with peak memory and the
+solve seconds per keystroke against the opening); `make bench` runs that file on its own.
 
 `--repeat N` solves every piece N times (the motion must come out the same each time) and
 prints the fastest, median and slowest solve: on a shared virtual machine the same solve
@@ -141,6 +145,9 @@ def main() -> int:
     from pianocg_plugins.bone_solver.evaluate import summary
     from pianocg_plugins.bone_solver.pipeline import animate
 
+    if "--whole" in sys.argv:
+        import bone_whole
+        return bone_whole.main()
     quick = "--quick" in sys.argv
     repeat = int(sys.argv[sys.argv.index("--repeat") + 1]) if "--repeat" in sys.argv else 1
     ref0 = _reference_loop()

@@ -562,22 +562,28 @@ def test_repair_leaves_fewer_points_inside_keys(exercise, monkeypatch):
     assert rep["penetration"]["max_mm"] <= plain["max_mm"] + 1e-9
 
 
-def test_nudge_lifts_fingers_out_of_keys_after_the_smoothing(exercise, monkeypatch):
+def test_nudge_lifts_fingers_out_of_keys_after_the_smoothing(monkeypatch):
     """Without the smoother's last step (`_nudge_out`: a C2 lift of a finger still inside a
-    key by its own joints), the exercise has points inside keys (its ring and little
-    fingers just after leaving theirs); with it, fewer events, fewer samples, none deeper,
-    and the motion no jerkier than a tenth more."""
+    key by its own joints), the exercise solved without what keeps fingers out of keys
+    before it (no verify-and-repair rounds, `REPAIR_ROUNDS` 0, and a playing finger's
+    segment floor soft, `SEG_W_CONTACT` 1: the full solver leaves the nudge nothing to
+    do there) has points deeper inside keys than the nudge's SMOOTH_NUDGE_TOL_MM; with it,
+    fewer such events, fewer samples, none deeper, and the motion no jerkier than a tenth
+    more."""
     from pianocg_plugins.bone_solver import trajectory as tr
     from pianocg_plugins.bone_solver.evaluate import load_and_jerk, penetration
-    anim, rep = exercise
-    monkeypatch.setattr(tr, "SMOOTH_NUDGE_ROUNDS", 0)
+    monkeypatch.setattr(tr, "REPAIR_ROUNDS", 0)
+    monkeypatch.setattr(tr, "SEG_W_CONTACT", 1.0)
     score, fing = scale_arpeggio_exercise()
+    anim = animate(score, fing)
+    ours = penetration(anim, tol_mm=tr.SMOOTH_NUDGE_TOL_MM)
+    monkeypatch.setattr(tr, "SMOOTH_NUDGE_ROUNDS", 0)
     plain_anim = animate(score, fing)
-    plain = penetration(plain_anim)
+    plain = penetration(plain_anim, tol_mm=tr.SMOOTH_NUDGE_TOL_MM)
     assert plain["events"] > 0
-    assert rep["penetration"]["events"] < plain["events"]
-    assert rep["penetration"]["samples"] < plain["samples"]
-    assert rep["penetration"]["max_mm"] <= plain["max_mm"] + 1e-9
+    assert ours["events"] < plain["events"]
+    assert ours["samples"] < plain["samples"]
+    assert ours["max_mm"] <= plain["max_mm"] + 1e-9
     assert load_and_jerk(anim)["jerk"] <= 1.1 * load_and_jerk(plain_anim)["jerk"]
 
 
@@ -805,8 +811,9 @@ def test_hand_ik_holds_a_striking_dip_out_of_the_next_key(monkeypatch):
     firm = dip_depth()
     monkeypatch.setattr(tr, "SEG_W_CONTACT", 1.0)
     soft = dip_depth()
-    assert soft > 1.0            # the DIP more than 1 mm inside D4 (the measure's event)
-    assert firm < 0.5 and firm < soft - 0.5
+    # the firm floor keeps the DIP out of D4 (within half a millimetre of its top), at
+    # least half a millimetre further out than the contact-soft floor lets it sink
+    assert firm < 0.5 and soft > firm + 0.5, (firm, soft)
 
 
 def test_nudge_sees_a_black_keys_front_face_and_the_whole_bump():

@@ -1,8 +1,8 @@
 """Bone solver speed work must not change the motion: the two hands solved in two threads
 (from the main thread and from a worker thread, as the app calls it) or in two forked
 processes give exactly the sequential result, progress still rises to the end and
-cancels, a hand's error reaches the caller, and the direct L-BFGS-B loop gives scipy's
-iterates bit for bit. (No test of wall time: the benchmark prints it.)"""
+cancels, a hand's error reaches the caller, and the keyframe polish (compiled bounded
+L-BFGS) reaches scipy's L-BFGS-B minimum. (No test of wall time: the benchmark prints it.)"""
 
 from __future__ import annotations
 
@@ -15,7 +15,6 @@ from workbench.errors import Cancelled, InputError
 from workbench.model import Fingering
 from workbench.stages import Progress
 
-from pianocg_plugins.bone_solver import lbfgsb
 from pianocg_plugins.bone_solver.anatomy import build_arm
 from pianocg_plugins.bone_solver.exercises import scale_arpeggio_exercise
 from pianocg_plugins.bone_solver.keyframes import KeyboardSurface
@@ -259,23 +258,36 @@ def _problem():
              *surf.args(), arm.relaxed * 0.9, np.full(arm.n_q, 5.0), arm.relaxed,
              arm.posture_scale, 1.0, 30.0, 1.0, 0.0)
 
+    args = (*kin.objective_args(), *extra)
+
     def fg(q):
-        return ik_objective(q, *kin.objective_args(), *extra)
-    return fg, arm
+        return ik_objective(q, *args)
+    return fg, arm, args
 
 
-@pytest.mark.parametrize("maxiter", [1, 5, 20, 200])
-def test_direct_lbfgsb_is_scipys(maxiter):
-    fg, arm = _problem()
-    assert lbfgsb.direct_available()
-    x0 = np.clip(arm.relaxed + 0.3, arm.lo, arm.hi)
-    a = lbfgsb._direct(fg, x0, arm.lo, arm.hi, maxiter, 1e-9, 1e-6)
-    s = lbfgsb._scipy(fg, x0, arm.lo, arm.hi, maxiter, 1e-9, 1e-6)
-    assert np.array_equal(a.x, s.x)
-    assert (a.nit, a.nfev, a.fun) == (s.nit, s.nfev, s.fun)
-    assert a.fun < fg(x0)[0]
-    r = lbfgsb.minimize_lbfgsb(fg, x0, arm.lo, arm.hi, maxiter=maxiter, ftol=1e-9, gtol=1e-6)
-    assert np.array_equal(r.x, s.x)
+@pytest.mark.parametrize("start", [0.3, -0.4])
+def test_keyframe_polish_reaches_scipys_minimum(start):
+    """The compiled bounded L-BFGS of the keyframe polish (`keyframe_lbfgs`) stays within
+    the bounds, lowers the objective at every cap of its iterations, and run to the end
+    reaches the minimum scipy's L-BFGS-B finds from the same start."""
+    from scipy.optimize import minimize
+
+    from pianocg_plugins.bone_solver.bounded_lbfgs import keyframe_lbfgs
+
+    fg, arm, args = _problem()
+    x0 = np.clip(arm.relaxed + start, arm.lo, arm.hi)
+    f0 = fg(x0)[0]
+    last = f0
+    for maxiter in (1, 5, 20, 400):
+        x, f, nit, nfev = keyframe_lbfgs(x0, arm.lo, arm.hi, maxiter, 1e-12, 1e-8, False,
+                                         args, (np.zeros(5), 0.0, np.zeros(5), np.zeros(5), 0.0))
+        assert np.all(x >= arm.lo) and np.all(x <= arm.hi) and 1 <= nit <= maxiter
+        assert f == pytest.approx(fg(x)[0]) and f <= last
+        last = f
+    ref = minimize(fg, x0, jac=True, method="L-BFGS-B", bounds=list(zip(arm.lo, arm.hi)),
+                   options={"maxiter": 2000, "ftol": 1e-14, "gtol": 1e-10})
+    assert last <= ref.fun + 1e-6 * abs(ref.fun) + 1e-6
+    assert last < 0.5 * f0
 
 
 @pytest.mark.parametrize("with_wrist", [True, False])

@@ -22,6 +22,8 @@ import numpy as np
 
 from workbench.errors import InputError
 
+from .small_linalg import norm
+
 ANATOMY_FILE = Path(__file__).with_name("anatomy.toml")
 FINGERS = ("THUMB", "INDEX", "MIDDLE", "RING", "LITTLE")  # finger 1..5
 _FINGER_KEYS = ("thumb", "index", "middle", "ring", "little")
@@ -96,12 +98,12 @@ def presets(path: str | Path | None = None) -> list[str]:
 
 def _unit(v) -> np.ndarray:
     v = np.asarray(v, dtype=float)
-    return v / np.linalg.norm(v)
+    return v / norm(v)
 
 
 def _perp(v, d) -> np.ndarray:
     v = np.asarray(v, float)
-    return _unit(v - d * (v @ d))
+    return _unit(v - d * float(np.sum(v * d)))
 
 
 def build_arm(side: str = "R", preset: str = "medium", anatomy: dict | None = None,

@@ -55,7 +55,8 @@ def run_cli(args) -> int:
     n = len(rep["keystrokes"])
     print(f"{Path(args.output)}: {n} keystrokes, {rep['frames']} frames at "
           f"{rep['frame_rate']:g} Hz, max error {rep['error_max_mm'] or 0:.2f} mm, "
-          f"solve {rep['solve_s']:.1f} s for {rep['music_s']:.1f} s of music"
+          f"solve {rep['solve_s']:.1f} s for {rep['music_s']:.1f} s of music "
+          f"(kernels ready in {rep.get('compile_s', 0.0):.1f} s before)"
           + {"process": " (hands in 2 processes)", "thread": " (hands in 2 threads)"}.get(
               rep.get("parallel"), ""))
     return 0

@@ -26,6 +26,7 @@ from workbench.model.keyboard import KEY_DIP_MM
 
 from .keyframes import KeyboardSurface
 from .load import load_terms
+from .small_linalg import norm
 from .pipeline import Animation
 from .trajectory import SEGMENT_POINTS, finger_points, linear_trajectory
 
@@ -138,7 +139,7 @@ def keystrokes(anim: Animation, qfun=None) -> list[dict]:
         q = qfun(s.hand, tt) if qfun else hs.traj.q(tt)
         tips = hs.kin.tips_of(q)[:, s.finger - 1]
         row["tip_mm"] = [float(x) for x in tips[1]]
-        row["error_mm"] = float(np.linalg.norm(tips[1] - s.target))
+        row["error_mm"] = norm(tips[1] - s.target)
         row["speed_m_s"] = float(-(tips[2, 2] - tips[0, 2]) / (2 * dt) / 1000.0)
         if s.unreachable:
             row["unreachable"] = s.unreachable

@@ -5,10 +5,10 @@ fingering must list the same notes) and gives it a time, a release, a velocity, 
 point on its key and a target fingertip speed. `group_keyframes` gathers a hand's strikes
 that happen together (within 2 ms, or one chord of the score spread over up to
 CHORD_SPREAD_S by a performer) into one keyframe and notes which earlier keys that hand
-still holds. `solve_keyframes` then finds each keyframe's pose with scipy's
-L-BFGS-B (bounds = joint ranges, the finger flexions kept `finger_margin_deg` inside theirs
-so the fingers can still press and lift from every keyframe), minimising change from the
-previous keyframe plus the load, with the striking and holding fingertips on their keys a
+still holds. `solve_keyframes` then finds each keyframe's pose with a bounded L-BFGS
+(`bounded_lbfgs`, compiled loops: the same pose on every CPU; bounds = joint ranges, the
+finger flexions kept `finger_margin_deg` inside theirs so the fingers can still press and
+lift from every keyframe), minimising change from the previous keyframe plus the load, with the striking and holding fingertips on their keys a
 little way into the key travel (`contact`), the other fingertips above the keys (and
 not hanging below them in front of the keyboard), and the DIP joint, distal segment middle
 and PIP joint of fingers 2–5 `seg_margin_mm` above the key tops (`w_seg`, times `seg_stiff`
@@ -48,9 +48,9 @@ from workbench.model import Fingering, Score, standard_keyboard
 from workbench.model.keyboard import HIGHEST_MIDI, KEY_DIP_MM, LOWEST_MIDI
 
 from .anatomy import FINGERS, ArmModel
-from .kinematics import (Kinematics, arch_objective, ik_gauss_newton, ik_objective,
-                         surface_z)
-from .lbfgsb import minimize_lbfgsb
+from .kinematics import Kinematics, ik_gauss_newton, surface_z
+from .bounded_lbfgs import PolishResult, keyframe_lbfgs
+from .small_linalg import norm
 
 CHORD_TOL_S = 0.002
 # A chord as written (one score event) is one keyframe even when its notes are spread in
@@ -200,6 +200,22 @@ def follow_unisons(strikes: list[Strike]) -> None:
 # 10 mm some strikes; 2.5 mm gave the fewest penetrations on K.545.
 CONTACT_DEPTH_MM = 0.25 * KEY_DIP_MM
 
+# The keyframe polish (`bounded_lbfgs.keyframe_lbfgs`) stops when a step lowers the
+# objective by less than LBFGS_FTOL (relative) or the projected gradient is below LBFGS_GTOL.
+LBFGS_FTOL = 1e-9
+LBFGS_GTOL = 1e-6
+# A candidate pose (another start, restart, strike layout) replaces the one in hand only
+# when its keystroke error is lower by more than BETTER_MM or BETTER_REL of it: two starts
+# that reach the same pose differ in their last bits, and the one kept must not rest on
+# them (a tie keeps the earlier candidate; the candidates' order is fixed).
+BETTER_MM = 0.005
+BETTER_REL = 0.01
+
+
+def better(new: float, old: float) -> bool:
+    """Whether an error `new` beats `old` by the margin (BETTER_MM, BETTER_REL)."""
+    return new < old - max(BETTER_MM, BETTER_REL * abs(old))
+
 
 def contact(s: Strike) -> np.ndarray:
     """Where the keyframe puts the fingertip of a strike or hold: on the strike point,
@@ -300,7 +316,7 @@ class IKSettings:
     refine_mm: float = 1.0      # a keystroke still further off than this: refine_restarts more
     refine_restarts: int = 12   # ... starts around the best pose (twice as many if out of reach)
     hold_retry_mm: float = 0.5  # a keystroke further than this off: try letting the held keys go
-    maxiter: int = 20
+    maxiter: int = 40           # quasi-Newton iterations of a keyframe's polish (after GN)
     gn_iters: int = 30
     finger_margin_deg: float = 8.0   # keyframes keep the finger joints this far inside their ranges
     stretch_margin_deg: float = 4.0  # ... a chord out of reach: this far (moved strike points, refine)
@@ -402,14 +418,14 @@ def max_span(arm: ArmModel, a: int, b: int) -> float:
     across = np.array([0.0, 1.0, 0.0])   # radial direction of the hand in its zero pose
     P0, Rw0, _ = kin.fk(q0)
     wrist = arm.index(f"{arm.side}_Wrist")
-    axis = Rw0[0, wrist] @ across
+    axis = np.sum(Rw0[0, wrist] * across[None, :], axis=1)
     ext = {}
     for f in (a, b):
         idx = arm.finger_all_q[f]
         grids = [np.linspace(arm.lo[i], arm.hi[i], 7) for i in idx]
         qs = np.repeat(q0[None], 7 ** len(idx), axis=0)
         qs[:, idx] = np.array(list(itertools.product(*grids)))
-        x = kin.tips_of(qs)[:, f] @ axis
+        x = np.sum(kin.tips_of(qs)[:, f] * axis[None, :], axis=1)
         ext[f] = (float(x.min()), float(x.max()))
     span = max(ext[a][1] - ext[b][0], ext[b][1] - ext[a][0])
     cache[key] = span
@@ -418,7 +434,7 @@ def max_span(arm: ArmModel, a: int, b: int) -> float:
 
 def _classify(arm: ArmModel, kf: Keyframe, f: int, err: float) -> str:
     s = kf.strikes[f]
-    d = float(np.linalg.norm(s.target - arm.shoulder))
+    d = float(norm(s.target - arm.shoulder))
     if d > arm.reach_mm * 0.97:
         return (f"{arm.side} hand finger {s.finger} on MIDI {s.midi}: the key is {d:.0f} mm from "
                 f"the shoulder, beyond the arm's reach of {arm.reach_mm:.0f} mm")
@@ -457,7 +473,7 @@ def solve_keyframes(arm: ArmModel, kin: Kinematics, frames: list[Keyframe],
         kf.holds = {f: s for f, s in kf.holds.items() if s.release_s >= kf.time_s - 0.002}
         # a key beyond the arm's reach cannot be played: say why, solve the rest
         for f, s in list(kf.strikes.items()):
-            if np.linalg.norm(s.target - arm.shoulder) > arm.reach_mm * 0.97 and len(kf.strikes) > 1:
+            if norm(s.target - arm.shoulder) > arm.reach_mm * 0.97 and len(kf.strikes) > 1:
                 s.unreachable = _classify(arm, kf, f, np.inf)
                 unreachable.append(s)
                 del kf.strikes[f]
@@ -474,7 +490,7 @@ def solve_keyframes(arm: ArmModel, kin: Kinematics, frames: list[Keyframe],
             its += its2
             if max(errs2.values()) < 0.5 * max(errs.values()):
                 keep = {f: s for f, s in holds.items()
-                        if np.linalg.norm(tips2[f] - contact(s)) <= st.tol_mm}
+                        if norm(tips2[f] - contact(s)) <= st.tol_mm}
                 if keep:
                     kf.holds = keep
                     q3, tips3, errs3, its3 = _solve_one(arm, kin, kf, st, surf, args, bounds,
@@ -517,7 +533,7 @@ def solve_keyframes(arm: ArmModel, kin: Kinematics, frames: list[Keyframe],
             its += its2
         dropped_hold = False
         for f, s in list(kf.holds.items()):
-            if np.linalg.norm(tips[f] - contact(s)) > st.tol_mm:
+            if norm(tips[f] - contact(s)) > st.tol_mm:
                 # the hand cannot keep this key down here: let it go just before
                 s.release_s = max(s.time_s + 0.02, kf.time_s - 0.04)
                 del kf.holds[f]
@@ -573,7 +589,7 @@ def _move_strike_points(arm, kin, kf, st, surf, args, bounds, q_prev, wp, q, tip
             q2, tips2, errs2, its2 = _solve_one(arm, kin, kf, st, surf, args, relaxed_bounds,
                                                 q_prev, wp)
             its += its2
-            if max(errs2.values()) < best[0]:
+            if better(max(errs2.values()), best[0]):
                 best = (max(errs2.values()), q2, tips2, errs2,
                         {f: s.target.copy() for f, s in kf.strikes.items()})
             if best[0] <= st.move_ok_mm:
@@ -626,7 +642,7 @@ def _arch_fix(arm, kin, kf, st, surf, args, bounds, q_prev, wp, q, tips, errs):
                                             [q], stiff_only=stiff_only)
         its += its2
         e2 = max(errs2.values())
-        if e2 <= max(st.fix_err_mm, max(errs.values())) and (best is None or e2 < best[0]) \
+        if e2 <= max(st.fix_err_mm, max(errs.values())) and (best is None or better(e2, best[0])) \
                 and not _strike_risk(arm, kin, kf, q2, st):
             best = (e2, q2, tips2, errs2)
         if best is not None and best[0] <= st.fix_ok_mm:
@@ -660,7 +676,7 @@ def _refine(arm, kin, kf, st, surf, args, bounds, q_prev, wp, q, tips, errs):
         x0[free] = np.clip(q[free] + rng.normal(0.0, sd, len(free)), lo[free], hi[free])
         starts.append(x0)
     q2, tips2, errs2, its = _solve_one(arm, kin, kf, st, surf, args, bounds, q_prev, wp, starts)
-    if max(errs2.values()) < max(errs.values()):
+    if better(max(errs2.values()), max(errs.values())):
         return q2, tips2, errs2, its
     return q, tips, errs, its
 
@@ -789,7 +805,7 @@ def _chord_search(arm, kin, kf, st, surf, args, q_prev, wp, q, tips, errs, templ
                                                 wp, [x0])
             its += its2
             sc = score(q2, errs2)
-            if sc < best[0]:
+            if sc[0] < best[0][0] or (sc[0] == best[0][0] and better(sc[1], best[0][1])):
                 best = (sc, q2, tips2, errs2,
                         {f: s.target.copy() for f, s in kf.strikes.items()}, layout)
             if best[0][1] <= st.chord_ok_mm:
@@ -806,7 +822,7 @@ def _chord_search(arm, kin, kf, st, surf, args, q_prev, wp, q, tips, errs, templ
 
 def _solve_one(arm, kin, kf, st, surf, args, bounds, q_prev, wp, starts=None,
                stiff_only=False):
-    """One keyframe: Gauss-Newton warm start, L-BFGS-B polish, stiffer contact if needed.
+    """One keyframe: Gauss-Newton warm start, bounded L-BFGS polish, stiffer contact if needed.
     With `starts`: only from each of these poses (soft, then stiff contact; `stiff_only`:
     the stiff contact alone), the best."""
     targets = np.zeros((5, 3))
@@ -840,20 +856,18 @@ def _solve_one(arm, kin, kf, st, surf, args, bounds, q_prev, wp, starts=None,
 
     def err_of(x):
         t_ = kin.tips_of(x)[0]
-        return t_, {f: float(np.linalg.norm(t_[f] - contact(kf.strikes[f]))) for f in kf.strikes}
+        return t_, {f: float(norm(t_[f] - contact(kf.strikes[f]))) for f in kf.strikes}
 
     def solve(x0, w_tip_, w_clear=w_clear, wp=wp, stiff=False):
         extra = (targets, w_tip_, w_clear, st.clear_margin_mm, *surf.args(), q_prev, wp,
                  arm.relaxed, arm.posture_scale, st.w_post, st.w_grav,
                  st.w_seg * (st.seg_stiff if stiff else 1.0), st.seg_margin_mm)
         xg, _ = ik_gauss_newton(x0, lo, hi, st.gn_iters, *args, *extra, *arch_args)
-        # the objective and its arguments chosen once, not in each of its many calls
-        obj, obj_args = ((arch_objective, (*args, *extra, *arch_args)) if use_arch
-                         else (ik_objective, (*args, *extra)))
-
-        def fun(q):
-            return obj(q, *obj_args)
-        return minimize_lbfgsb(fun, xg, lo, hi, maxiter=st.maxiter, ftol=1e-9, gtol=1e-6)
+        # the quasi-Newton polish in compiled loops (`bounded_lbfgs`: the same bits on
+        # every CPU, where scipy's L-BFGS-B ran on the machine's BLAS kernels)
+        x, f, nit, nfev = keyframe_lbfgs(xg, lo, hi, st.maxiter, LBFGS_FTOL, LBFGS_GTOL,
+                                         use_arch, (*args, *extra), arch_args)
+        return PolishResult(x, f, nit, nfev)
 
     def from_start(x0, w_clear=w_clear, wp=wp):
         """Soft then stiff contact from x0: (q, tips, errs, iterations of the stiff solve)."""
@@ -867,7 +881,7 @@ def _solve_one(arm, kin, kf, st, surf, args, bounds, q_prev, wp, starts=None,
         for x0 in starts:
             q2, tips2, errs2, n2 = from_start(x0)
             its += n2
-            if best is None or max(errs2.values()) < max(best[2].values()):
+            if best is None or better(max(errs2.values()), max(best[2].values())):
                 best = (q2, tips2, errs2)
         return (*best, its)
     res = solve(q_prev.copy(), w_tip)
@@ -885,7 +899,7 @@ def _solve_one(arm, kin, kf, st, surf, args, bounds, q_prev, wp, starts=None,
         nonlocal q, tips, errs, its
         q2, tips2, errs2, n2 = cand
         its += n2
-        if max(errs2.values()) < max(errs.values()):
+        if better(max(errs2.values()), max(errs.values())):
             q, tips, errs = q2, tips2, errs2
 
     if errs and max(errs.values()) > st.tol_mm:

@@ -15,6 +15,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from .small_linalg import lu_solve
+
 from .anatomy import ArmModel
 
 FRONT_ZONE_MM = 25.0
@@ -564,8 +566,8 @@ def ik_gauss_newton(q0, lo, hi, iters, theta_src, theta_scale, parents, offsets,
                     q_prev, w_prev, relaxed, pscale, w_post, w_grav, w_seg, seg_margin, w_arch,
                     arch, xlo, xhi, w_lat):
     """Damped, bound-projected Gauss-Newton on the keyframe objective (with the fingers'
-    arch, `_arch_terms`, where its weights are not 0): a fast warm start that L-BFGS-B
-    then polishes (few iterations instead of hundreds)."""
+    arch, `_arch_terms`, where its weights are not 0): a fast warm start that the
+    bounded L-BFGS then polishes (few iterations instead of hundreds)."""
     use_arch = w_lat > 0.0 and np.any(xhi > xlo) or np.any(w_arch > 0.0)
     Q = q0.shape[0]
     q = q0.copy()
@@ -585,7 +587,7 @@ def ik_gauss_newton(q0, lo, hi, iters, theta_src, theta_scale, parents, offsets,
         Hd = H.copy()
         for i in range(Q):
             Hd[i, i] += lam * (H[i, i] + 1e-6)
-        step = np.linalg.solve(Hd, -g)
+        step = lu_solve(Hd, -g)      # (not LAPACK: the same bits on every CPU)
         qn = q + step
         for i in range(Q):
             qn[i] = min(max(qn[i], lo[i]), hi[i])

@@ -15,6 +15,7 @@ import numpy as np
 from workbench.model import Capture, standard_keyboard
 
 from .anatomy import FINGERS, ArmModel
+from .small_linalg import norm
 
 FINGER_JOINTS = ("NAIL", "DIP", "PIP", "MCP")
 THUMB_JOINTS = ("NAIL", "IP", "MCP", "CMC")
@@ -29,10 +30,10 @@ def marker_specs(arm: ArmModel) -> list[tuple[str, int, np.ndarray]]:
     specs: list[tuple[str, int, np.ndarray]] = []
     # thumb: its dorsal side is opposite to the way its flexion moves it
     cmc, mcp, ip, tip = (ix(f"{S}_Thumb_{n}") for n in ("CMC", "MCP", "IP", "Tip"))
-    d = arm.offsets[mcp] / np.linalg.norm(arm.offsets[mcp])
+    d = arm.offsets[mcp] / norm(arm.offsets[mcp])
     ax = arm.dof_axis[arm.dof_start[mcp]]
     th_dorsal = -np.cross(ax, d)
-    th_dorsal /= np.linalg.norm(th_dorsal)
+    th_dorsal /= norm(th_dorsal)
     specs += [
         (f"{S}_THUMB_NAIL", ip, 0.75 * arm.offsets[tip] + 5.0 * th_dorsal),
         (f"{S}_THUMB_IP", mcp, arm.offsets[ip] + 7.0 * th_dorsal),

@@ -77,6 +77,9 @@ class Animation:
     workers: int = 1
     parallel: str = "none"              # how the hands ran: "process", "thread" or "none"
     others_running: int | None = None   # other runnable threads when `workers` was chosen
+    # seconds spent compiling (or loading from numba's cache) the kernels before the solve
+    # (`warmup.warm_kernels`: once per process, before the hands fork); not in `solve_s`
+    compile_s: float = 0.0
 
 
 def _with_blas_limited(fn):
@@ -151,11 +154,14 @@ def animate(score: Score, fingering: Fingering, *, rate: float = 120.0, preset: 
             loudness_scale: float = 1.0, multistart: int = 4, iterations: int = 6,
             seed: int = 0, tempo_bpm: float | None = None, anatomy: dict | None = None,
             fingering_path: str | None = None, progress=None,
-            workers: int | None = None, parallel: str | None = None) -> Animation:
+            workers: int | None = None, parallel: str | None = None,
+            compile_first: bool = True) -> Animation:
     """Solve both hands and sample the motion. `workers`: 1 solves the hands one after
     the other, 2 at the same time (same result); None: `default_workers()`. `parallel`
     (with two workers): "process" or "thread" (see the module's docstring); None: processes
-    where `fork_safe()`, else threads."""
+    where `fork_safe()`, else threads. `compile_first`: make every kernel ready here
+    first (`warmup.warm_kernels`, once per process; its seconds in `compile_s`), so that
+    neither hand compiles one."""
     if parallel not in (None, "process", "thread"):
         raise ValueError(f"parallel: {parallel!r} (process, thread or None)")
     can_fork = parallel != "thread" and fork_safe()
@@ -166,10 +172,15 @@ def animate(score: Score, fingering: Fingering, *, rate: float = 120.0, preset: 
         raise RuntimeError("parallel='process': fork is unsafe here (not the main thread "
                            "of a single-threaded process, or no fork)")
     mode = "none" if workers < 2 else "process" if can_fork else "thread"
+    compile_s = 0.0
+    if compile_first:
+        from .warmup import warm_kernels
+        compile_s = warm_kernels()
     anim = _with_blas_limited(lambda: _animate(
         score, fingering, rate, preset, loudness_scale, multistart, iterations, seed,
         tempo_bpm, anatomy, fingering_path, progress, workers, mode))
     anim.others_running = others
+    anim.compile_s = compile_s
     return anim
 
 

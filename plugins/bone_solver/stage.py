@@ -70,6 +70,8 @@ class BoneSolver(Stage):
             "keystrokes": rep["keystrokes"],
             "joint_limit_violations": rep["joint_limit_violations"],
             "solve_s": anim.solve_s,
+            # kernels compiled or loaded from numba's cache before the solve (not in solve_s)
+            "compile_s": anim.compile_s,
             "music_s": float(anim.times[-1]),
             # how the two hands ran (processes, threads or one after the other) and each
             # hand's CPU seconds: what a solve time is made of

@@ -92,6 +92,7 @@ from workbench.model.keyboard import KEY_DIP_MM
 from .anatomy import ArmModel
 from .keyframes import CONTACT_DEPTH_MM, SEG_CLEAR_MM, Keyframe, Strike
 from .kinematics import Kinematics, _fk, _rot
+from .small_linalg import banded_spd_solve, damped_pinv_stack, dot, matvec, remove_rows_motion
 
 REST_LIFT_MM = 5.0
 LEAD_APPROACH_S = 0.25   # a finger's approach from its free path takes at most this long
@@ -1626,7 +1627,8 @@ def _lift_direction(j_row: np.ndarray, idx: np.ndarray, Q: int) -> np.ndarray:
     """Minimum-norm joint direction over `idx` that raises a point by 1 mm."""
     out = np.zeros(Q)
     j = j_row[idx]
-    nn = float(j @ j)
+    nn = float(dot(np.ascontiguousarray(j, dtype=np.float64),
+                   np.ascontiguousarray(j, dtype=np.float64)))
     if nn < 1.0:  # degenerate (a fully stretched chain): no lift from these joints
         return out
     out[idx] = j / nn
@@ -1666,9 +1668,9 @@ class _Planner:
         qf = np.ascontiguousarray(qb[:, qidx])
         Jac = _chain_jacobians(qf, np.ascontiguousarray(Rw[:, self.wrist]),
                                np.ascontiguousarray(P[:, self.wrist]), *chain)
-        JT = np.ascontiguousarray(np.swapaxes(Jac, 1, 2))
-        # stacked: the same products and solves per sample as one at a time
-        Jp = np.linalg.solve(JT @ Jac + lam, JT)
+        # per sample (JᵀJ + λ)⁻¹Jᵀ in compiled loops: the same bits on every CPU
+        Jp = damped_pinv_stack(np.ascontiguousarray(Jac, dtype=np.float64),
+                               np.ascontiguousarray(np.diag(lam), dtype=np.float64))
         return b, qf, Jp
 
     def _sample_times(self, t_from: float, t_to: float) -> np.ndarray:
@@ -1794,8 +1796,8 @@ def build_hand_trajectory(arm: ArmModel, kin: Kinematics, frames: list[Keyframe]
         if fixed:
             Js = np.concatenate([Jac[f] for f in fixed], axis=0)
             # remove the fingertip velocities of the striking/holding fingers
-            lam = np.linalg.solve(Js @ Js.T + 1e-6 * np.eye(len(Js)), Js @ V[k])
-            V[k] = V[k] - Js.T @ lam
+            V[k] = remove_rows_motion(np.ascontiguousarray(Js), np.ascontiguousarray(V[k]),
+                                      1e-6)
     A = np.zeros(max(K - 1, 1))
     D = np.zeros((max(K - 1, 1), arm.n_q))
     for k in range(K - 1):
@@ -1856,8 +1858,6 @@ def _whittaker3(y: np.ndarray, w: np.ndarray, lam: float) -> np.ndarray:
     """Weighted smoother of the columns of y (n, m): minimises Σ w (z − y)² + lam Σ (Δ³z)²
     (a banded SPD solve: w large keeps z on y, w small lets the third differences — the
     jerk — decide)."""
-    from scipy.linalg import solveh_banded
-
     n = len(y)
     if n < 8:
         return y.copy()
@@ -1869,7 +1869,7 @@ def _whittaker3(y: np.ndarray, w: np.ndarray, lam: float) -> np.ndarray:
         for b in range(a, 4):
             ab[3 - (b - a), b:b + r] += lam * d[a] * d[b]
     ab[3] += w
-    return solveh_banded(ab, w[:, None] * y, check_finite=False)
+    return banded_spd_solve(ab, np.ascontiguousarray(w[:, None] * y, dtype=np.float64))
 
 
 def _key_window(traj: HandTrajectory, f: int, t: np.ndarray) -> np.ndarray:
@@ -2195,7 +2195,8 @@ def _nudge_out(traj: HandTrajectory, t, out, ik, qb, P, points, rep: "_Repair",
                 step = _nudge_step((dq[near_, 1:] - dq[near_, :1]) / SMOOTH_NUDGE_FD,
                                    dq[near_, 0], q0[k, ik[cols]], arm.lo[ik[cols]],
                                    arm.hi[ik[cols]], rw[near_], tipj)
-                if step is None or (keep_tip and np.max(np.abs(tipj @ step)) > SMOOTH_NUDGE_TIP_DROP_MM):
+                if step is None or (keep_tip and np.max(np.abs(matvec(
+                        np.ascontiguousarray(tipj), step))) > SMOOTH_NUDGE_TIP_DROP_MM):
                     continue            # (the tip cannot be kept: left as it is)
                 out[:, cols] += bump[:, None] * step[None, :]
                 changed |= bump > 0
@@ -2246,7 +2247,7 @@ def _nudge_step(g: np.ndarray, depth, q: np.ndarray, lo: np.ndarray,
         for _ in range(SMOOTH_NUDGE_ITERS):
             moved = 0.0
             for i in range(len(c)):
-                nl = max(0.0, lam[i] + (A[i] @ s - c[i]) / aa[i])
+                nl = max(0.0, lam[i] + (dot(A[i], s) - c[i]) / aa[i])
                 if nl != lam[i]:
                     s -= (nl - lam[i]) * A[i]
                     moved = max(moved, abs(nl - lam[i]) * np.sqrt(aa[i]))

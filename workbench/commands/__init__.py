@@ -4,4 +4,4 @@ The list below is the order `pianocg --help` shows them in (DESIGN §5).
 """
 
 COMMANDS = ["open", "run", "snapshot", "onsets", "fingering", "model_from", "label",
-            "animate", "sync", "synth"]
+            "animate", "sync", "synth", "warmup"]
