@@ -463,7 +463,8 @@ def test_animate_command(tmp_path):
                "--report", str(rp)])
     assert rc == 0
     rep = json.loads(rp.read_text())
-    assert {"keystrokes", "joint_limit_violations", "solve_s", "music_s"} <= set(rep)
+    assert {"keystrokes", "joint_limit_violations", "solve_s", "compile_s", "music_s"} <= set(rep)
+    assert rep["compile_s"] >= 0.0 and rep["solve_s"] > 0.0
     assert rep["parallel"] in ("process", "thread", "none")
     assert set(rep["hand_cpu_s"]) == {"right", "left"}
     k = rep["keystrokes"][0]
@@ -480,6 +481,21 @@ def test_animate_command(tmp_path):
     assert main(["animate", str(pig), "--fingering", str(bad), "-o", str(out)]) == 2
     assert main(["animate", str(pig), "--fingering", str(pig), "-o", str(pig)]) == 2
     assert pig.read_bytes() == before
+
+
+def test_warmup_command(capsys):
+    """`pianocg warmup` makes every kernel ready (compiled, or loaded from numba's cache)
+    and says how many; afterwards a solve in this process compiles nothing first."""
+    import re
+
+    from workbench.cli import main
+
+    from pianocg_plugins.bone_solver.warmup import warm_kernels
+
+    assert main(["warmup"]) == 0
+    m = re.search(r"warmup: (\d+) bone-solver kernels", capsys.readouterr().out)
+    assert m and int(m.group(1)) >= 20
+    assert warm_kernels() == 0.0
 
 
 def _three_finger_melody():

@@ -54,13 +54,28 @@ def warm_kernels(force: bool = False) -> float:
     s = score.truncated(WARM_EVENTS)
     f = Fingering([n for n in fing.notes if n.event < WARM_EVENTS], source="warm-up")
     summary(animate(s, f, workers=1, compile_first=False), with_baseline=True)
+    _unreached()
     dt = time.perf_counter() - t0
     _WARM["s"] = dt
     return dt
 
 
-def uncompiled() -> list[str]:
-    """The kernels no call has compiled in this process yet (after `warm_kernels`: the
-    ones the short solve does not reach)."""
-    return sorted(f"{m.rsplit('.', 1)[-1]}.{n}" for (m, n), d in kernels().items()
-                  if not d.signatures)
+def _unreached() -> None:
+    """The kernels longer pieces call from Python that the short solve does not (a chord
+    search's segment check, a held finger's nudge with its tip kept), called once on small
+    arguments of the types the solver passes."""
+    import numpy as np
+
+    from .keyframes import KeyboardSurface
+    from .kinematics import surface_z
+    from .small_linalg import matvec
+
+    matvec(np.zeros((1, 1)), np.zeros(1))
+    surface_z(0.0, 0.0, *KeyboardSurface().args(), 1.0)
+
+
+def ready() -> int:
+    """How many distinct kernels are compiled in this process (a kernel only ever called
+    from other kernels is compiled into them and counts here as not compiled)."""
+    seen = {id(d): d for d in kernels().values()}
+    return sum(1 for d in seen.values() if d.signatures)

@@ -15,11 +15,9 @@ def run(args) -> int:
     from ..stages import registry
 
     registry().get("bone_solver")
-    from pianocg_plugins.bone_solver.warmup import kernels, uncompiled, warm_kernels
+    from pianocg_plugins.bone_solver.warmup import ready, warm_kernels
 
     dt = warm_kernels()
-    n = len(kernels())
-    left = uncompiled()
-    print(f"warmup: {n - len(left)} of {n} bone-solver kernels compiled or loaded from "
-          f"numba's cache in {dt:.1f} s" + (f" (not reached: {', '.join(left)})" if left else ""))
+    print(f"warmup: {ready()} bone-solver kernels compiled or loaded from numba's cache "
+          f"in {dt:.1f} s")
     return 0
