@@ -105,7 +105,10 @@ def _line(label: str, rep: dict, music: float) -> str:
     p = rep["peak"]
     return (f"  {label:<22} compile {rep['compile_s']:6.2f} s   solve {rep['solve_s']:6.2f} s "
             f"= {rep['solve_s'] / music:.3f} x music   (process wall {rep['wall_s']:.1f} s; "
-            f"peak memory main {p['main_mb']:.0f} MB, largest hand process {p['child_mb']:.0f} MB)")
+            f"peak memory main {p['main_mb']:.0f} MB, largest hand process {p['child_mb']:.0f} MB;"
+            f" load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs; hands' CPU "
+            + ", ".join(f"{h} {v.get('keyframes', 0) + v.get('trajectory', 0):.1f} s"
+                        for h, v in rep.get("hand_cpu_s", {}).items()) + ")")
 
 
 def _done_when(rep: dict) -> str:
@@ -126,6 +129,8 @@ def _done_when(rep: dict) -> str:
 def piece(name: str, pig: Path, music: float, how: str, tmp: Path) -> dict:
     """Cold, after set-up and warm runs of one PIG file; prints and returns the reports."""
     print(f"\n== {name} ({how}; {music:.1f} s of music)")
+    tmp = tmp / pig.stem               # (each piece its own caches: the cold run is cold)
+    tmp.mkdir()
     cold = _animate(pig, tmp, tmp / "cache-cold", "cold")
     print(_line("cold (empty cache)", cold, music))
     setup = tmp / "cache-setup"

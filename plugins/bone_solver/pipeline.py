@@ -11,10 +11,12 @@ the other (`workers=1`, also used on a one-core or busy machine). How (`parallel
 
 * "process" — each hand in a forked process (`_fork_hands`), its solve and its strikes
   sent back: no lock between the hands. Much of a hand's solve is short Python steps (the
-  keyframes' L-BFGS-B loop, the plans' set-up), which two threads can only take turns at:
+  keyframes' restarts, the plans' set-up), which two threads can only take turns at:
   on Maple Leaf the two threads lost 1.5 s of 9 to that. Used when fork is safe: from the
   main thread of a process running no other thread (the command line, the benchmarks).
-  The compiled kernels a fork finds loaded here it inherits; those its children had to
+  Every kernel is made ready here before the forks (`warmup.warm_kernels`, once per
+  process: compiled, or loaded from numba's cache), so neither hand compiles one; the
+  compiled kernels a fork finds loaded here it inherits; those its children had to
   load from numba's cache are loaded here before the next fork (`_load_pending`), so a
   one-off solve (the command line) pays that once per child, in parallel.
 * "thread" — one thread per hand: the long compiled kernels release the GIL. Used from
@@ -88,7 +90,8 @@ def _with_blas_limited(fn):
         from threadpoolctl import threadpool_limits
     except ImportError:  # pragma: no cover
         return fn()
-    # One BLAS thread: L-BFGS-B on 23 variables is 10x slower with a thread pool.
+    # One BLAS thread: the solver's own linear algebra is compiled loops, and what numpy
+    # still hands to BLAS (small products) is slower with a thread pool.
     with threadpool_limits(1):
         return fn()
 
