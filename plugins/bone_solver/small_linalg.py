@@ -101,7 +101,7 @@ def banded_spd_solve(ab, y):
     ((u+1, n): ab[u + i - j, j] = A[i, j] for i <= j) for every column of y (n, m)."""
     u1, n = ab.shape
     u = u1 - 1
-    # Cholesky A = Uᵀ U, U upper banded, stored as L[k, j] = U[j - k, j]... kept in ab form
+    # Cholesky A = UᵀU, U upper banded, the element (i, j) stored at U[u + i - j, j] (as in `ab`)
     U = np.zeros((u1, n))
     for j in range(n):
         for i in range(max(0, j - u), j + 1):
