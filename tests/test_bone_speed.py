@@ -1,8 +1,8 @@
 """Bone solver speed work must not change the motion: the two hands solved in two threads
 (from the main thread and from a worker thread, as the app calls it) or in two forked
 processes give exactly the sequential result, progress still rises to the end and
-cancels, a hand's error reaches the caller, and the direct L-BFGS-B loop gives scipy's
-iterates bit for bit. (No test of wall time: the benchmark prints it.)"""
+cancels, a hand's error reaches the caller, and the keyframe polish (compiled bounded
+L-BFGS) reaches scipy's L-BFGS-B minimum. (No test of wall time: the benchmark prints it.)"""
 
 from __future__ import annotations
 
@@ -15,7 +15,6 @@ from workbench.errors import Cancelled, InputError
 from workbench.model import Fingering
 from workbench.stages import Progress
 
-from pianocg_plugins.bone_solver import lbfgsb
 from pianocg_plugins.bone_solver.anatomy import build_arm
 from pianocg_plugins.bone_solver.exercises import scale_arpeggio_exercise
 from pianocg_plugins.bone_solver.keyframes import KeyboardSurface
@@ -150,6 +149,22 @@ def test_kernels_the_children_loaded_are_loaded_here_before_the_next_fork(monkey
     assert fake.calls == [("float64",)]
 
 
+def test_the_hands_compile_nothing_after_the_warm_up():
+    """`warm_kernels` (run once per process before the hands fork) leaves the hands'
+    processes no kernel to compile or load (each kernel is compiled once, here, not once
+    per hand); a later solve in the same process spends no compile time."""
+    _need_fork()
+    from pianocg_plugins.bone_solver.warmup import ready, warm_kernels
+
+    warm_kernels()
+    assert ready() >= 20
+    pipeline._PENDING.clear()
+    score, fing = _short(16)            # (not the warm-up's passage)
+    anim = animate(score, fing, workers=2, parallel="process")
+    assert anim.parallel == "process" and pipeline._PENDING == []
+    assert anim.compile_s == 0.0 and anim.solve_s > 0.0
+
+
 def test_no_fork_once_numbas_thread_pool_runs(monkeypatch):
     """A process whose numba thread pool runs (the capture simulator's parallel kernels)
     solves the hands in threads: the pool's threads would not survive a fork."""
@@ -259,23 +274,37 @@ def _problem():
              *surf.args(), arm.relaxed * 0.9, np.full(arm.n_q, 5.0), arm.relaxed,
              arm.posture_scale, 1.0, 30.0, 1.0, 0.0)
 
+    args = (*kin.objective_args(), *extra)
+
     def fg(q):
-        return ik_objective(q, *kin.objective_args(), *extra)
-    return fg, arm
+        return ik_objective(q, *args)
+    return fg, arm, args
 
 
-@pytest.mark.parametrize("maxiter", [1, 5, 20, 200])
-def test_direct_lbfgsb_is_scipys(maxiter):
-    fg, arm = _problem()
-    assert lbfgsb.direct_available()
-    x0 = np.clip(arm.relaxed + 0.3, arm.lo, arm.hi)
-    a = lbfgsb._direct(fg, x0, arm.lo, arm.hi, maxiter, 1e-9, 1e-6)
-    s = lbfgsb._scipy(fg, x0, arm.lo, arm.hi, maxiter, 1e-9, 1e-6)
-    assert np.array_equal(a.x, s.x)
-    assert (a.nit, a.nfev, a.fun) == (s.nit, s.nfev, s.fun)
-    assert a.fun < fg(x0)[0]
-    r = lbfgsb.minimize_lbfgsb(fg, x0, arm.lo, arm.hi, maxiter=maxiter, ftol=1e-9, gtol=1e-6)
-    assert np.array_equal(r.x, s.x)
+@pytest.mark.parametrize("start", [0.3, -0.4])
+def test_keyframe_polish_reaches_scipys_minimum(start):
+    """The compiled bounded L-BFGS of the keyframe polish (`keyframe_lbfgs`) stays within
+    the bounds, lowers the objective at every cap of its iterations, and in 400 iterations
+    comes within 0.1 % of the minimum scipy's L-BFGS-B finds from the same start."""
+    from scipy.optimize import minimize
+
+    from pianocg_plugins.bone_solver.bounded_lbfgs import keyframe_lbfgs
+
+    fg, arm, args = _problem()
+    x0 = np.clip(arm.relaxed + start, arm.lo, arm.hi)
+    f0 = fg(x0)[0]
+    last = f0
+    for maxiter in (1, 5, 20, 400):
+        x, f, nit, nfev = keyframe_lbfgs(x0, arm.lo, arm.hi, maxiter, 1e-12, 1e-8, False,
+                                         args, (np.zeros(5), 0.0, np.zeros(5), np.zeros(5), 0.0))
+        assert np.all(x >= arm.lo) and np.all(x <= arm.hi) and 1 <= nit <= maxiter
+        assert f == pytest.approx(fg(x)[0]) and f <= last
+        last = f
+    ref = minimize(fg, x0, jac=True, method="L-BFGS-B", bounds=list(zip(arm.lo, arm.hi)),
+                   options={"maxiter": 2000, "ftol": 1e-14, "gtol": 1e-10})
+    # (an ill-conditioned objective: scipy takes ~1000 evaluations to its minimum)
+    assert last <= ref.fun + 1e-3 * abs(ref.fun)
+    assert last < 0.5 * f0
 
 
 @pytest.mark.parametrize("with_wrist", [True, False])

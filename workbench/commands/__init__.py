@@ -4,4 +4,4 @@ The list below is the order `pianocg --help` shows them in (DESIGN §5).
 """
 
 COMMANDS = ["open", "run", "snapshot", "onsets", "fingering", "fingering_train", "model_from", "label",
-            "animate", "sync", "synth", "batch"]
+            "animate", "sync", "synth", "batch", "warmup"]
