@@ -590,3 +590,42 @@ def test_audio_is_the_clock_and_the_timer_the_fallback(qtbot, tmp_path, shared):
         qtbot.waitUntil(lambda: win.timeline.time > 0.6, timeout=3000)
     finally:
         win.timeline.model.pause()
+
+
+def test_batch_summary_opens_a_session_and_bad_files_say_one_line(qtbot, tmp_path, shared):
+    """File → Open batch summary: the CSV `pianocg batch --summary` writes, status coloured,
+    a row (sorted or not) opens its session; a file that is not a summary is one line."""
+    from workbench.batch.summary import write_csv
+
+    win, _reg, _ = shared
+    a = make_session(tmp_path / "take_a")
+    b = make_session(tmp_path / "take_b")
+    rows = [{"session": "take_a", "status": "done", "stages_run": "onset_dp", "stages_served": "",
+             "time_s": 12.5, "problems": 3, "error": "", "path": "take_a"},
+            {"session": "take_b", "status": "failed", "stages_run": "", "stages_served": "",
+             "time_s": 0.4, "problems": None, "error": "capture_raw.c3d: truncated C3D",
+             "path": str(b)}]
+    csv_path = write_csv(tmp_path / "summary.csv", rows)
+    d = win.open_batch_summary(csv_path)
+    assert d is not None and d.table.rowCount() == 2
+    assert "1 done" in d.header.text() and "1 failed" in d.header.text()
+    status_col = d.columns.index("status")
+    failed = [r for r in range(2) if d.table.item(r, status_col).text() == "failed"][0]
+    assert d.table.item(failed, status_col).foreground().color().red() > 150
+    # sort by time: the failed session moves to the top, and its row still opens it
+    d.table.sortItems(d.columns.index("time_s"))
+    assert d.table.item(0, 0).text() == "take_b"
+    d.table.cellDoubleClicked.emit(0, 0)
+    assert win.session is not None and win.session.root.resolve() == b.resolve()
+    d.table.cellDoubleClicked.emit(1, 0)  # a relative path is the CSV's folder's
+    assert win.session.root.resolve() == a.resolve()
+    assert win.settle(60)
+    d.close()
+    # bad files: one line naming the file, no dialog, no crash
+    win.errors.clear()
+    (tmp_path / "not_summary.csv").write_text("a,b\n1,2\n")
+    for bad in (tmp_path / "missing.csv", tmp_path / "not_summary.csv", tmp_path):
+        assert win.open_batch_summary(bad) is None
+    assert len(win.errors) == 3 and all("\n" not in e for e in win.errors)
+    assert str(tmp_path / "missing.csv") in win.errors[0] and "no such file" in win.errors[0]
+    assert "not a batch summary" in win.errors[1]

@@ -246,6 +246,10 @@ class MainWindow(QMainWindow):
         a.setShortcut(QKeySequence.StandardKey.Open)
         a.triggered.connect(self._open_dialog)
         m.addAction(a)
+        a = QAction("Open &batch summary…", self)
+        a.setToolTip("The table `pianocg batch --summary` wrote; a row opens its session")
+        a.triggered.connect(self._open_batch_summary_dialog)
+        m.addAction(a)
         a = QAction("&Reload", self)
         a.setShortcut(QKeySequence("F5"))
         a.triggered.connect(self.reload)
@@ -451,6 +455,29 @@ class MainWindow(QMainWindow):
         d = QFileDialog.getExistingDirectory(self, "Open session folder")
         if d:
             self.open_session(d)
+
+    def _open_batch_summary_dialog(self) -> None:
+        f, _ = QFileDialog.getOpenFileName(self, "Open batch summary", "", "Batch summary (*.csv)")
+        if f:
+            self.open_batch_summary(f)
+
+    def open_batch_summary(self, path: str | Path):
+        """Show a batch summary CSV (non-modal); a row opens its session here. None, with
+        the one-line error shown, when the file is not a batch summary."""
+        from ..batch.summary import read_csv
+        from .batch_summary import BatchSummaryDialog
+
+        try:
+            summary = read_csv(path)
+        except InputError as exc:
+            self.show_error(str(exc))
+            return None
+        d = BatchSummaryDialog(summary, self)
+        d.sessionChosen.connect(self.open_session)
+        d.setModal(False)
+        d.show()
+        self.batch_summary = d
+        return d
 
     def _snapshot_dialog(self) -> None:
         d = QFileDialog.getExistingDirectory(self, "Write snapshot PNGs to")

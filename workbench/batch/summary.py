@@ -118,3 +118,59 @@ def format_table(rows: list[dict[str, Any]], max_error: int = 60) -> str:
     out = ["  ".join(h.ljust(w) for h, w in zip(heads, widths)).rstrip()]
     out += ["  ".join(v.ljust(w) for v, w in zip(line, widths)).rstrip() for line in cells]
     return "\n".join(out)
+
+
+class BatchSummary:
+    """A summary CSV read back (what File → Open batch summary shows): its columns in file
+    order and one dict of strings per session, `path` resolved against the CSV's folder."""
+
+    def __init__(self, path: Path, columns: list[str], rows: list[dict[str, str]]) -> None:
+        self.path = path
+        self.columns = columns
+        self.rows = rows
+
+    def session_path(self, i: int) -> Path:
+        """Row `i`'s session folder."""
+        return Path(self.rows[i]["path"])
+
+    def counts(self) -> dict[str, int]:
+        """Sessions by status (`done`, `failed`, …)."""
+        out: dict[str, int] = {}
+        for r in self.rows:
+            out[r.get("status", "")] = out.get(r.get("status", ""), 0) + 1
+        return out
+
+
+def read_csv(path: str | Path) -> BatchSummary:
+    """Read a summary written by `pianocg batch --summary`; InputError naming the file when
+    it is missing, not a CSV or not a batch summary (no `session`/`status`/`path` columns)."""
+    from ..errors import InputError
+
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InputError(p, "no such file") from None
+    except IsADirectoryError:
+        raise InputError(p, "is a folder, not a batch summary CSV") from None
+    except UnicodeDecodeError:
+        raise InputError(p, "not a text file (a batch summary is a CSV)") from None
+    except OSError as exc:
+        raise InputError(p, f"cannot be read ({exc.strerror or exc})") from None
+    if not text.strip():
+        raise InputError(p, "empty file: no batch summary in it")
+    try:
+        reader = csv.DictReader(io.StringIO(text))
+        cols = list(reader.fieldnames or [])
+        rows = [dict(r) for r in reader]
+    except csv.Error as exc:
+        raise InputError(p, f"not a valid CSV ({exc})") from None
+    missing = [c for c in ("session", "status", "path") if c not in cols]
+    if missing:
+        raise InputError(p, f"not a batch summary: no {', '.join(missing)} column")
+    for r in rows:
+        if r.get("path") is None or r.get("session") is None:
+            raise InputError(p, "not a batch summary: a row has fewer cells than the header")
+        sp = Path(r["path"])
+        r["path"] = str(sp if sp.is_absolute() else (p.parent / sp))
+    return BatchSummary(p, cols, rows)
