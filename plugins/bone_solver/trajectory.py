@@ -48,7 +48,8 @@ the hand (wrist and fingers) through whole-hand inverse kinematics, over a C2 ar
    carried in whatever pose the keyframes left it.
    Tip weights are per axis. A sample whose tracked solution leaves a striking or holding
    tip more than IK_RETRY_MM off its target (stuck on another branch) is solved again from
-   the base and the nearer solution kept.
+   the base and the nearer solution kept: in the tracked pass itself (the base's kept where
+   its objective is lower by IK_RETRY_GAIN), so the samples after it are tracked from there.
    A hold the hand cannot keep (IK residual > hold_tol_mm, or the hand-carried tip carried
    more than hold_drift_mm away) is released just before (`_shorten_holds`). The finger
    flexions meet a soft bound IK_BOUND_MARGIN inside their ranges (no kink at a limit).
@@ -121,6 +122,7 @@ RELAX_ITERS = 8          # ... solved with this many Levenberg-Marquardt iterati
 IK_RETRY_MM = 1.5        # a contact tip further than this off its target: the hand IK run again from the base
 IK_RETRY_W = 2.5         # ... (a tip weighing more than this: on its key or about to strike)
 IK_RETRY_ITERS = 5       # ... with this many Levenberg-Marquardt iterations
+IK_RETRY_GAIN = 1e-3     # ... (in `hand_ik`: the base's solution kept where its objective is lower by this fraction)
 IK_FTOL = 1e-4           # the hand IK stops when a step gains less than this (mm², weighted: 1e-6 gave the same figures with a third more iterations)
 IK_CONTACT = 3.0 # weight of a fingertip on its key against a free one in the hand IK
 IK_WRIST = 200.0         # wrist regularisation, times ik_lambda (moves where fingers cannot reach)
@@ -936,13 +938,31 @@ def hand_ik(t, qb, targets, wts, theta_src, theta_scale, parents, offsets, dof_s
     for k in range(T):
         if col[theta_src[k]] >= 0:
             j_first = min(j_first, dof_joint[k])
-    for i in range(n):
+    # each sample tracked from the previous one; where that leaves a tip on its key (or
+    # striking) more than IK_RETRY_MM off, solved again from the base in the same pass and
+    # the better kept by a margin, so the next samples are tracked from the kept solution
+    # rather than from the branch the tracking was stuck on
+    f_best = np.inf
+    for ia in range(2 * n):
+        i = ia >> 1
+        attempt = ia & 1
+        warm0 = WARM_START and i > 0 and 0.0 < t[i] - t[i - 1] <= 0.02
+        if attempt == 1:
+            if not warm0:
+                continue
+            far = False
+            for f in range(nt):
+                if max(wts[i, f, 0], wts[i, f, 1], wts[i, f, 2]) > IK_RETRY_W \
+                        and res[i, f] > IK_RETRY_MM:
+                    far = True
+            if not far:
+                continue
         exk = seg_ex[i]
         use_seg = False
         for f in range(nt):
             sws[f] = np.sqrt(w_seg[i, f])
             use_seg = use_seg or w_seg[i, f] > 0.0
-        warm = WARM_START and i > 0 and 0.0 < t[i] - t[i - 1] <= 0.02
+        warm = warm0 and attempt == 0
         for k in range(Q):
             q[k] = qb[i, k]
         for j in range(m):
@@ -1112,6 +1132,9 @@ def hand_ik(t, qb, targets, wts, theta_src, theta_scale, parents, offsets, dof_s
             mu = max(mu * 0.1, 1e-6)
             if big < 1e-7 or small:
                 break
+        if attempt == 1 and not fcur < f_best * (1.0 - IK_RETRY_GAIN):
+            continue
+        f_best = fcur
         for f in range(nt):
             res[i, f] = np.sqrt((e[3 * f] / sw[f, 0]) ** 2 + (e[3 * f + 1] / sw[f, 1]) ** 2
                                 + (e[3 * f + 2] / sw[f, 2]) ** 2)
