@@ -39,12 +39,16 @@ def tmp_session(tmp_path):
 
 
 def pytest_collection_modifyitems(session, config, items):
-    """GUI tests run last: Qt and VTK objects they leave for the garbage collector are
-    then never finalised in the middle of another test (a collection triggered inside,
+    """GUI tests run last (the batch tests just before them): Qt and VTK objects they
+    leave for the garbage collector are then never finalised in the middle of another test (a collection triggered inside,
     say, a numba compilation once crashed the interpreter)."""
     gui = [i for i in items if i.module.__name__.split(".")[-1].startswith("test_app")]
-    rest = [i for i in items if i not in gui]
-    items[:] = rest + gui
+    # the batch tests leave Dask's threads and numba's thread pool running in this process,
+    # after which the bone solver (rightly) no longer forks: they run after the other
+    # non-GUI tests, so the fork tests see a process with one thread
+    batch = [i for i in items if i.module.__name__.split(".")[-1] == "test_batch"]
+    rest = [i for i in items if i not in gui and i not in batch]
+    items[:] = rest + batch + gui
 
 
 @pytest.fixture(autouse=True, scope="module")

@@ -227,7 +227,9 @@ def compute_features(y: np.ndarray, sr: int, event_pitches: list[tuple[int, ...]
         for p in ps:
             if MIDI_LO <= p <= MIDI_HI:
                 M[s, p - MIDI_LO] = 1.0
-    w = M @ g
+    # a sparse product sums each set's pitches in a fixed order: a dense `M @ g` goes through
+    # BLAS, whose kernel (CPU) and thread count change the last bits of w, and so the output
+    w = np.asarray(sp.csr_matrix(M) @ g, dtype=np.float32)
     scale = np.percentile(w, 99.5, axis=1).astype(np.float32)
     floor = max(float(np.median(scale)) * 0.05, 1e-9)
     scale = np.maximum(scale, floor)

@@ -5,8 +5,8 @@ The embedded cluster has one single-threaded worker *process* per core (stages h
 GIL in their Python parts, so threads would not run them side by side), a memory limit
 per worker (the machine's memory shared evenly: a worker past it is restarted by its
 nanny and its task retried elsewhere), and the numba and numexpr thread pools of each
-worker held to one thread so N workers do not oversubscribe N cores. The BLAS pool is
-left as `pianocg run` has it, so the outputs stay byte-identical (see `WORKER_THREAD_ENV`).
+worker held to one thread so N workers do not oversubscribe N cores (see
+`WORKER_THREAD_ENV`).
 
 A worker that dies has its task retried by the scheduler; after `WORKER_DEATHS_ALLOWED`
 deaths on the same task the scheduler gives up on it and that session fails with a
@@ -24,23 +24,14 @@ from typing import Iterator
 
 from ..errors import InputError
 
-# Each worker's own thread pools: one thread (the worker's task thread is the parallelism).
-# The BLAS pools (OpenBLAS reads OMP_NUM_THREADS too) are left as `pianocg run` has them:
-# a matrix product summed in another number of blocks differs in the last bits, and a
-# batch's outputs must be byte-identical to `pianocg run`'s (measured: onset_dp's onsets
-# of the Maple Leaf sample differ in a confidence's 6th digit with one BLAS thread).
-WORKER_THREAD_ENV = {v: "1" for v in ("NUMBA_NUM_THREADS", "NUMEXPR_NUM_THREADS")}
-# Dask itself pins these to 1 in every worker it spawns (`distributed.nanny.pre-spawn-environ`);
-# the embedded cluster drops that pin for the reason above.
-BLAS_THREAD_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
+# Each worker's own thread pools, BLAS's included: one thread (the worker's task thread is
+# the parallelism), so N workers do not oversubscribe N cores. The stages' results do not
+# depend on the BLAS thread count (onset_dp's band sums are sparse products, the bone
+# solver calls no BLAS), so a batch's outputs stay byte-identical to `pianocg run`'s.
+WORKER_THREAD_ENV = {v: "1" for v in ("NUMBA_NUM_THREADS", "NUMEXPR_NUM_THREADS", "OMP_NUM_THREADS",
+                                      "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")}
 
 
-def _pre_spawn_environ() -> dict:
-    """Dask's pre-spawn environment of a worker without its BLAS thread pins."""
-    import dask
-
-    env = dict(dask.config.get("distributed.nanny.pre-spawn-environ", {}) or {})
-    return {k: v for k, v in env.items() if k not in BLAS_THREAD_VARS}
 WORKER_DEATHS_ALLOWED = 3
 CONNECT_TIMEOUT_S = 5.0
 DASHBOARD_ADDRESS = ":0"  # any free port: two batches on one machine never collide
@@ -149,8 +140,7 @@ def open_client(workers: int | None = None, scheduler: str | None = None) -> Ite
         return
     n = workers or default_workers()
     mem = memory_per_worker(n)
-    with dask.config.set({"distributed.scheduler.allowed-failures": WORKER_DEATHS_ALLOWED,
-                          "distributed.nanny.pre-spawn-environ": _pre_spawn_environ()}):
+    with dask.config.set({"distributed.scheduler.allowed-failures": WORKER_DEATHS_ALLOWED}):
         with _interrupt_ignored():
             cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                    memory_limit=mem, dashboard_address=DASHBOARD_ADDRESS,
