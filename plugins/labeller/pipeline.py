@@ -253,11 +253,7 @@ def _label(cap: Capture, ms: MarkerSet, params: LabelParams | None, progress, pa
                                                         ma.names, params.snap_mm)
         measured = ~np.isnan(filled_pos).any(axis=2) & ~filled
     solve_s = time.perf_counter() - t0
-    residuals = np.full(measured.shape, np.nan)
-    if cap.residuals is not None:
-        r_in = np.take_along_axis(cap.residuals, np.maximum(slot_in, 0), axis=1)
-        residuals = np.where(measured, np.where(np.isfinite(r_in) & (r_in > 0), r_in, 1.0), np.nan)
-    residuals[filled] = 0.0
+    residuals = _residuals(cap, slot_in, measured, filled)
     out = Capture(filled_pos, list(ma.names), rate, filled=filled, residuals=residuals,
                   first_frame=cap.first_frame, source=cap.source,
                   meta={"labeller": {"model": ms.name}})
@@ -267,6 +263,18 @@ def _label(cap: Capture, ms: MarkerSet, params: LabelParams | None, progress, pa
     report["links_from_reference"] = int(len(ma.la) - len(ms.links))
     report["relabel_s"] = float(t_relabel)
     return LabelOutcome(out, report, problems, slot_in, ma)
+
+
+def _residuals(cap: Capture, slot_in: np.ndarray, measured: np.ndarray,
+               filled: np.ndarray) -> np.ndarray:
+    """Each labelled point's residual: the input point's where it has one (1.0 where the
+    system gave none), 0 for a filled point, NaN where nothing is there."""
+    residuals = np.full(measured.shape, np.nan)
+    if cap.residuals is not None:
+        r_in = np.take_along_axis(cap.residuals, np.maximum(slot_in, 0), axis=1)
+        residuals = np.where(measured, np.where(np.isfinite(r_in) & (r_in > 0), r_in, 1.0), np.nan)
+    residuals[filled] = 0.0
+    return residuals
 
 
 def _label_auto(cap: Capture, ms: MarkerSet, params: LabelParams, progress, path: str | None,
@@ -318,11 +326,7 @@ def _label_neighbours(cap: Capture, ms: MarkerSet, ma: ModelArrays, pts, npts, o
     gaps = [{"marker": ma.names[m], "start": a, "end": b, "why": "no neighbour and no end of the gap seen"}
             for m in range(ma.n) for a, b in true_runs(left[:, m])]
     solve_s = time.perf_counter() - t0
-    residuals = np.full(measured.shape, np.nan)
-    if cap.residuals is not None:
-        r_in = np.take_along_axis(cap.residuals, np.maximum(slot_in, 0), axis=1)
-        residuals = np.where(measured, np.where(np.isfinite(r_in) & (r_in > 0), r_in, 1.0), np.nan)
-    residuals[filled] = 0.0
+    residuals = _residuals(cap, slot_in, measured, filled)
     out = Capture(filled_pos, list(ma.names), rate, filled=filled, residuals=residuals,
                   first_frame=cap.first_frame, source=cap.source,
                   meta={"labeller": {"model": ms.name, "method": "neighbours"}})
