@@ -321,18 +321,7 @@ class ProblemsPanel(QWidget):
 
     def visible_problems(self) -> list[Problem]:
         """The findings shown (inside their groups), in the list's order."""
-        out = []
-        for i in range(self.tree.topLevelItemCount()):
-            it = self.tree.topLevelItem(i)
-            if it.isHidden():
-                continue
-            if it.childCount() == 0:
-                out.append(self.problems[it.data(0, Qt.ItemDataRole.UserRole)])
-            for j in range(it.childCount()):
-                ch = it.child(j)
-                if not ch.isHidden():
-                    out.append(self.problems[ch.data(0, Qt.ItemDataRole.UserRole)])
-        return out
+        return [self.problems[it.data(0, Qt.ItemDataRole.UserRole)] for it in self._visible_items()]
 
     def visible_rows(self) -> int:
         return sum(not self.tree.topLevelItem(i).isHidden() for i in range(self.tree.topLevelItemCount()))
