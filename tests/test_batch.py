@@ -184,3 +184,106 @@ def test_bad_input_is_one_line_and_exit_2(what, source, tmp_path, capsys):
     assert len(err) == 1 and "Traceback" not in err[0]
     named = {"glob": "no-such-take-*", "not_a_session": "notes", "scheduler": "tcp://127.0.0.1:9"}
     assert named[what] in err[0]
+
+
+def test_the_dashboard_address_printed_answers(cluster):
+    from urllib.request import urlopen
+
+    info = cluster[1]
+    assert info.dashboard and info.dashboard.startswith("http://")
+    with urlopen(info.dashboard, timeout=20) as page:
+        assert page.status == 200
+        assert b"Dask" in page.read()
+
+
+def test_a_scheduler_with_no_workers_is_one_line_and_exit_2(source, tmp_path, capsys, monkeypatch):
+    from distributed import LocalCluster
+
+    import workbench.batch.cluster as cluster_module
+
+    monkeypatch.setattr(cluster_module, "WORKER_WAIT_S", 1.0)
+    take = copy_session(source, tmp_path / "take")
+    with LocalCluster(n_workers=0, processes=False, dashboard_address=None) as empty:
+        code = main(["batch", str(take), "--scheduler", empty.scheduler_address, "--stage", "labeller"])
+    assert code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "Traceback" not in err[0]
+    assert empty.scheduler_address in err[0] and "no workers" in err[0]
+    assert not (take / "out" / "labelled.c3d").exists()
+
+
+def test_ctrl_c_cancels_cleanly(source, tmp_path):
+    """SIGINT to the terminal's process group while stages run: exit 130 soon, one status
+    line and no traceback, no half-written file, and no process of the group left."""
+    import subprocess
+    import sys
+    import time
+
+    roots = [copy_session(source, tmp_path / f"take{i}") for i in range(2)]
+    pianocg = Path(sys.executable).with_name("pianocg")
+    proc = subprocess.Popen([str(pianocg), "batch", *map(str, roots), "--workers", "2"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    lines: list[str] = []
+    deadline = time.monotonic() + 120
+    try:
+        for line in proc.stderr:  # one plain line per stage start and end (not a terminal)
+            lines.append(line)
+            if " started on " in line:
+                break
+            assert time.monotonic() < deadline, "no stage started"
+        assert any(" started on " in ln for ln in lines), "".join(lines)
+        os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C in a terminal does
+        out, err = proc.communicate(timeout=90)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130, "".join(lines) + err
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
+    assert "cancelled" in err.strip().splitlines()[-1]
+    for root in roots:
+        left = [p.name for p in root.rglob(".*") if p.is_file()]
+        assert not left, left  # an atomic write's temporary file would start with "."
+        for name in INPUTS:
+            assert (root / name).read_bytes() == (source / name).read_bytes(), name
+    for _ in range(100):  # the cluster's processes end with the command
+        try:
+            os.killpg(proc.pid, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.1)
+    else:
+        pytest.fail("processes of the batch are still running after it exited")
+
+
+def _progress_until_cancelled(spec) -> str:
+    """On a worker: call a stage's progress callback until the batch's cancel is seen."""
+    import time
+
+    from workbench.batch.task import CANCEL_CHECK_EVERY_S, WorkerProgress
+    from workbench.errors import Cancelled
+
+    progress = WorkerProgress(spec)
+    end = time.monotonic() + 10 * CANCEL_CHECK_EVERY_S
+    while time.monotonic() < end:
+        try:
+            progress(0.5, "working")
+        except Cancelled:
+            return "cancelled"
+        time.sleep(0.05)
+    return "never saw the cancel"
+
+
+def test_a_running_stage_sees_the_batch_cancel(cluster):
+    from distributed import Event
+
+    from workbench.batch.task import TaskSpec
+
+    client, _ = cluster
+    spec = TaskSpec("/nowhere", "take", "labeller", None, False, "pianocg-test-topic",
+                    "pianocg-test-cancel")
+    Event(spec.cancel_event, client=client).set()
+    assert client.submit(_progress_until_cancelled, spec, pure=False).result(timeout=60) == "cancelled"
+    spec.cancel_event = "pianocg-test-never-set"
+    assert client.submit(_progress_until_cancelled, spec, pure=False).result(timeout=60) \
+        == "never saw the cancel"

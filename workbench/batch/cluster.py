@@ -34,6 +34,9 @@ WORKER_THREAD_ENV = {v: "1" for v in ("NUMBA_NUM_THREADS", "NUMEXPR_NUM_THREADS"
 
 WORKER_DEATHS_ALLOWED = 3
 CONNECT_TIMEOUT_S = 5.0
+# How long a batch waits on a running scheduler for its first worker: a scheduler with no
+# workers would otherwise take the tasks and run none, and the batch would wait forever.
+WORKER_WAIT_S = 30.0
 DASHBOARD_ADDRESS = ":0"  # any free port: two batches on one machine never collide
 
 
@@ -133,8 +136,14 @@ def open_client(workers: int | None = None, scheduler: str | None = None) -> Ite
             reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
             raise InputError(scheduler, f"no Dask scheduler answers at this address ({reason})") from None
         try:
+            try:
+                client.wait_for_workers(1, timeout=WORKER_WAIT_S)
+            except TimeoutError:
+                raise InputError(scheduler, f"the Dask scheduler has no workers (none joined in "
+                                            f"{WORKER_WAIT_S:g} s; start one with `dask worker "
+                                            f"{scheduler}`)") from None
             n = len(client.scheduler_info().get("workers", {}))
-            yield client, ClusterInfo("scheduler", scheduler, n, client.dashboard_link)
+            yield client, ClusterInfo("scheduler", scheduler, n, dashboard_link(client))
         finally:
             client.close()
         return

@@ -81,11 +81,6 @@ class WorkerProgress:
         self._worker = _current_worker()
         self._last_sent = 0.0
         self._last_check = time.monotonic()
-        self._cancel = None
-        if self._worker is not None:
-            from distributed import Event
-
-            self._cancel = Event(spec.cancel_event)
 
     def send(self, kind: str, fraction: float = 0.0, message: str = "") -> None:
         if self._worker is None:
@@ -96,13 +91,24 @@ class WorkerProgress:
 
     def __call__(self, fraction: float, message: str = "") -> None:
         now = time.monotonic()
-        if self._cancel is not None and now - self._last_check >= CANCEL_CHECK_EVERY_S:
+        if self._worker is not None and now - self._last_check >= CANCEL_CHECK_EVERY_S:
             self._last_check = now
-            if self._cancel.is_set():
+            if self._cancel_is_set():
                 raise Cancelled()
         if now - self._last_sent >= PROGRESS_EVERY_S:
             self._last_sent = now
             self.send("progress", fraction, message)
+
+
+    def _cancel_is_set(self) -> bool:
+        """Ask the scheduler whether the batch's cancel event (a `distributed.Event` the
+        client set) is set, through the worker's own connection: a `distributed.Event`
+        here would start a client inside the worker, which a cancelled batch's workers
+        leave behind with a traceback at exit."""
+        from distributed.utils import sync
+
+        return bool(sync(self._worker.loop, self._worker.scheduler.event_is_set,
+                         name=self.spec.cancel_event))
 
 
 def run_stage_task(spec: TaskSpec, *upstream: StageOutcome) -> StageOutcome:
