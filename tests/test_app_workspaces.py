@@ -73,6 +73,8 @@ def test_keystroke_grades_and_timing_against_onsets():
     assert [k.grade for k in m] == ["green", "amber", "red", "green"]
     assert m[0].timing_ms == pytest.approx(5.0) and m[1].timing_ms == pytest.approx(20.0)
     assert m[3].timing_ms is None and "F4" in m[3].label()
+    assert "timing +20 ms" in m[1].label()
+    assert "timing 0 ms" in KeyMark(0.0, 60, "right", 1, 0.5, -0.3).label()
     assert KeyMark(0.0, 60, "right", 1, 0.5, 0.0, unreachable="too far").grade == "red"
 
 

@@ -463,7 +463,8 @@ class KeyMark:
 
     def label(self) -> str:
         tip = f"tip {self.tip_mm:.1f} mm" if self.tip_mm is not None else "tip –"
-        tim = f"timing {self.timing_ms:+.0f} ms" if self.timing_ms is not None else "timing –"
+        ms = None if self.timing_ms is None else round(self.timing_ms)  # -0.3 reads "0", not "-0"
+        tim = "timing –" if ms is None else f"timing {ms:+d} ms" if ms else "timing 0 ms"
         hand = "R" if self.hand.startswith("r") else "L"
         return f"{note_name(self.midi)} {hand}{self.finger}  {tip}  {tim}" + (
             "  UNREACHABLE" if self.unreachable else "")
