@@ -509,6 +509,8 @@ def test_problems_grouped_per_marker_and_kind(qtbot, shared):
     ps += [Problem("labeller", "gap", "one gap", clock="capture", time_s=4.0, frame=480, end_frame=490,
                    marker="R_RING_MCP")]
     win.problems.set_problems(ps)
+    win.problems.kind.setCurrentIndex(0)  # "All kinds", whatever an earlier test chose
+    win.problems.text.setText("")
     assert win.problems.visible_rows() == 3 and len(win.problems.visible_problems()) == 7
     assert "7 of 7 shown in 3 rows" in win.problems.count.text()
     tree = win.problems.tree
