@@ -336,12 +336,20 @@ def test_moving_time_shows_the_small_offscreen_render_then_the_interactive_view(
 
 
 def test_a_ghost_from_f8_is_selected_in_the_3d_view(qtbot, tmp_path, wins):
-    win = opened(qtbot, wins, make_session(tmp_path / "s", labelled=True))
+    from workbench.io import read_c3d, write_c3d
+
+    root = make_session(tmp_path / "s", labelled=True)
+    lab = read_c3d(root / "out" / "labelled.c3d")  # the labeller left one marker's point
+    rate = lab.rate                                 # unlabelled around 1 s: a ghost
+    lab.positions[int(0.9 * rate):int(1.2 * rate), 0] = np.nan
+    write_c3d(root / "out" / "labelled.c3d", lab)
+    win = opened(qtbot, wins, root)
     win.set_workspace("labelling")
     tv = win.trajectories
-    win.go_to_problem(Problem("labeller", "ghost", "1 unlabelled point(s) for 9 frames", clock="capture",
+    win.go_to_problem(Problem("labeller", "ghost", "1 unlabelled point(s) for 36 frames", clock="capture",
                               time_s=1.0, end_s=1.1, frame=0, end_frame=10 ** 6))
     assert tv.ghost_frames == (0, 10 ** 6) and tv.selected_marker is None
+    assert len(tv.unlabelled_now()) >= 1  # the ghost is there to be selected
     assert tv.l_selected.n_points == len(tv.unlabelled_now())
     win.select_marker(tv.capture.names[0])
     assert tv.ghost_frames is None
