@@ -221,7 +221,14 @@ def test_ctrl_c_cancels_cleanly(source, tmp_path):
 
     roots = [copy_session(source, tmp_path / f"take{i}") for i in range(2)]
     pianocg = Path(sys.executable).with_name("pianocg")
-    proc = subprocess.Popen([str(pianocg), "batch", *map(str, roots), "--workers", "2"],
+    # a terminal's foreground command starts with SIGINT at its default; one started in the
+    # background of a non-interactive shell (a CI runner's `make test &`) inherits it
+    # ignored, and so would the batch: the command is exec'd with the default restored
+    # (a `preexec_fn` is unsafe here: earlier tests leave threads in this process)
+    launch = ("import os, signal, sys; signal.signal(signal.SIGINT, signal.SIG_DFL); "
+              "os.execv(sys.argv[1], sys.argv[1:])")
+    proc = subprocess.Popen([sys.executable, "-c", launch, str(pianocg), "batch", *map(str, roots),
+                             "--workers", "2"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
     lines: list[str] = []
