@@ -43,10 +43,6 @@ def pytest_collection_modifyitems(session, config, items):
     leave for the garbage collector are then never finalised in the middle of another test (a collection triggered inside,
     say, a numba compilation once crashed the interpreter)."""
     gui = [i for i in items if i.module.__name__.split(".")[-1].startswith("test_app")]
-    # the workspaces module first: after test_app_gui and test_app_pass2 have each made
-    # and closed their windows, its first window crashed in Qt's event loop (segmentation
-    # fault, every run); in this order the same tests pass. Not yet understood.
-    gui.sort(key=lambda i: i.module.__name__.split(".")[-1] != "test_app_workspaces")
     # the batch tests leave Dask's threads and numba's thread pool running in this process,
     # after which the bone solver (rightly) no longer forks: they run after the other
     # non-GUI tests, so the fork tests see a process with one thread
@@ -81,7 +77,12 @@ def _tidy_qt_after_gui_module(request):
                 if app is not None:
                     for w in app.topLevelWidgets():
                         w.close()
-                        w.deleteLater()
+                        # only our own windows are deleted: pyqtgraph keeps parentless
+                        # menus and control panels for its plots, which go with the plots;
+                        # deleting them as well as a window holding those plots crashed
+                        # the window's deletion (in QGraphicsScene::clear)
+                        if type(w).__module__.startswith("workbench."):
+                            w.deleteLater()
                     app.processEvents()
                     gc.collect()
                     app.processEvents()
