@@ -26,6 +26,11 @@ from .tempo import expected_times, tempo_check
 
 FINE_HOP = 128  # samples at the analysis rate: 5.8 ms
 TEMPO_FIT_SHARE, TEMPO_FIT_MIN_S, TEMPO_FIT_ZERO = 0.35, 0.04, 3.0  # confidence: fit to the tempo
+# confidence: the rise's strength, relative to the recording's typical event. Below
+# STRENGTH_LOW of it the event's rise is hardly there (credit falls to 0); up to STRENGTH_FULL
+# times it a weaker rise keeps only STRENGTH_FLOOR..1 of the credit: on real pianos the events
+# more than 50 ms off despite a clear margin are mostly soft notes under louder ones
+STRENGTH_LOW, STRENGTH_FLOOR, STRENGTH_FULL = 0.25, 0.75, 1.5
 SEL_REACH = 3  # selectivity: the most in-band share of the rise within this many frames
 PRIOR_CAP = 4.0  # the tempo prior's penalty stops growing two widths from the expectation
 ROLL_LEAD_MS = 12.0  # a roll's earlier note must lead the chord's onset by more than this
@@ -160,7 +165,7 @@ class OnsetDP(Stage):
 
     name = "onset_dp"
     title = "Onsets in the audio from the score (DP)"
-    version = "4"  # 4: score gap share 0.5, a skip costs 0.15, tempo fit in the confidence
+    version = "5"  # 5: the confidence grades the rise up to 1.5× the typical event
     inputs = ("audio", "score")
     outputs = ("onsets",)
     Params = OnsetParams
@@ -360,14 +365,17 @@ def _confidence(chosen: np.ndarray, alt: np.ndarray, raw_rise: np.ndarray,
                 selectivity: np.ndarray) -> np.ndarray:
     """Product of three checks, each in [0, 1]: the margin over the best alternative frame
     (W is normalised: ~1 at a clear onset), the strength of the rise relative to the
-    recording's typical event, and the selectivity — the share of the rising energy near
+    recording's typical event (graded up to `STRENGTH_FULL` times it, so only a clear,
+    strong rise reaches the top of the scale), and the selectivity — the share of the rising energy near
     the onset that lies in the event's bands over the share its bands cover (≈1 when the
     rise is someone else's note or a hammer's broadband noise, 3–6 for a real onset)."""
     margin = chosen - np.where(np.isnan(alt), np.minimum(chosen, 0.0), alt)
     c_margin = 1.0 - np.exp(-np.maximum(margin, 0.0) / 0.25)
     ok = np.isfinite(raw_rise)
     typical = float(np.median(raw_rise[ok])) if ok.any() else 1.0
-    strength = np.clip(np.nan_to_num(raw_rise) / max(0.25 * typical, 1e-12), 0.0, 1.0)
+    rel = np.nan_to_num(raw_rise) / max(typical, 1e-12)
+    strength = np.clip(rel / STRENGTH_LOW, 0.0, 1.0) * (
+        STRENGTH_FLOOR + (1.0 - STRENGTH_FLOOR) * np.clip(rel / STRENGTH_FULL, 0.0, 1.0))
     c_sel = np.clip((np.nan_to_num(selectivity, nan=3.0) - 1.2) / 1.0, 0.0, 1.0)
     return np.nan_to_num(c_margin * strength * c_sel)
 
