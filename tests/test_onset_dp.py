@@ -614,3 +614,19 @@ def test_time_prior_is_the_penalised_weight(split):
     assert path_value(wp, np.zeros_like(wp), np.arange(ne), 0.0, 0.1, frames) == pytest.approx(ref_value, abs=1e-4)
     plain, _ = solve_dp(w, n, es, 0.3, 0.1, 3, split=split)
     assert not np.array_equal(plain, frames)  # the prior moved something
+
+
+def test_confidence_grades_the_rise_against_the_typical_event():
+    """With a clear margin and a selective rise, an event whose rise is clearly weaker than
+    the recording's typical one (here ≤ 0.6 of it) stays below 0.9 (on real pianos those are
+    the soft notes under louder ones that land off), a strong one reaches it, and the credit
+    never falls as the rise grows."""
+    from pianocg_plugins.onset_dp.stage import _confidence
+
+    rise = np.array([0.05, 0.3, 0.6, 1.0, 1.0, 1.0, 2.0, 4.0])  # typical (median) = 1.0
+    n = len(rise)
+    conf = _confidence(np.full(n, 2.0), np.zeros(n), rise, np.full(n, 5.0))
+    assert np.all(np.diff(conf) >= 0)
+    assert conf[0] < 0.3  # hardly a rise at all
+    assert np.all(conf[:3] < 0.9)
+    assert np.all(conf[6:] >= 0.9)
