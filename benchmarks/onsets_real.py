@@ -18,14 +18,16 @@ installed, the comparison is skipped and said so.
 
 Printed per take and as a mean: % of events within 10 / 25 / 50 ms, the median absolute
 error, the median signed error (what a constant latency would remove), the longest run of
-consecutive events more than 100 ms off (a slip), the command's time and synctoolbox's; then
-the reliability table of the confidence over all takes, whether the low-confidence list
-finds the events that are off, one solve's time scaled to 1,000 events, and the issue's
+consecutive events more than 100 ms off (a slip), the command's time and synctoolbox's
+(CPU seconds of all the process's threads, the checks' measure, and wall seconds, which on
+a shared machine are mostly waiting for a core); then our signed errors by the velocity of
+each event's earliest note (on this instrument soft notes sound tens of ms away from their
+MIDI time, earlier or later by take: the truth's own offset, not a constant), the
+reliability table of the confidence over all takes, whether the low-confidence list finds
+the events that are off, one solve's time scaled to 1,000 events, and the issue's
 done-when checks.
 
-Also printed: our signed errors by the velocity of each event's earliest note (on this
-instrument soft notes sound tens of ms before their MIDI time: the truth's own offset, not
-a constant), and synctoolbox's figures may come from a cache (`--baseline-cache DIR`,
+Also: synctoolbox's figures may come from a cache (`--baseline-cache DIR`,
 marked `*`: its time is then the cached run's).
 
 Run: `.venv/bin/python benchmarks/onsets_real.py [--takes alb_se2,ty_mai] [--no-baseline]
@@ -153,20 +155,21 @@ class Figures:
                    float(np.median(d[fin]) * 1000) if fin.any() else float("nan"), best, err, d)
 
 
-def run_ours(take: Take, workdir: Path, sets: list[str]) -> tuple[np.ndarray, np.ndarray, float, dict, object]:
-    """(times per truth event, confidence per truth event, command seconds, report, onsets)."""
+def run_ours(take: Take, workdir: Path, sets: list[str]) -> tuple[np.ndarray, np.ndarray, tuple, dict, object]:
+    """(times per truth event, confidence per truth event, the command's (wall, CPU)
+    seconds, report, onsets)."""
     from workbench.cli import main
     from workbench.io import read_onsets, read_score
 
     out, rep = workdir / f"{take.folder.name}.csv", workdir / f"{take.folder.name}.json"
     argv = ["onsets", str(take.audio), str(take.score), "-o", str(out), "--report", str(rep)]
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     if sets:
         status = _run_with_sets(argv, sets)
     else:
         with contextlib.redirect_stderr(io.StringIO()):
             status = main(argv)
-    dt = time.perf_counter() - t0
+    dt = (time.perf_counter() - t0, time.process_time() - c0)
     if status != 0:
         raise RuntimeError(f"pianocg onsets failed on {take.audio}")
     onsets = read_onsets(out)
@@ -204,8 +207,8 @@ def synctoolbox_available() -> bool:
     return True
 
 
-def run_synctoolbox(take: Take, cache: Path | None = None) -> tuple[np.ndarray, float, bool]:
-    """(times per truth event, seconds, whether they came from `cache`). With a cache folder
+def run_synctoolbox(take: Take, cache: Path | None = None) -> tuple[np.ndarray, tuple, bool]:
+    """(times per truth event, (wall, CPU) seconds, whether they came from `cache`). With a cache folder
     (outside the repository: the results derive from licensed files) a take's result is
     kept under its name, its audio's size and mtime, so iterating on ours skips the slow
     baseline; its time is then the one measured when it was cached."""
@@ -216,19 +219,22 @@ def run_synctoolbox(take: Take, cache: Path | None = None) -> tuple[np.ndarray, 
     key = None
     if cache is not None:
         st = take.audio.stat()
-        key = cache / f"synctoolbox-{take.folder.name}-{st.st_size}-{int(st.st_mtime)}.json"
+        key = cache / f"synctoolbox-v2-{take.folder.name}-{st.st_size}-{int(st.st_mtime)}.json"
         if key.is_file():
             got = json.loads(key.read_text())
-            return np.array(got["times"], dtype=float), float(got["seconds"]), True
+            return (np.array([np.nan if x is None else x for x in got["times"]], dtype=float),
+                    (float(got["seconds"]), float(got["cpu_seconds"])), True)
     score = read_score(take.score)
     ticks = row_ticks(take.score, score)
+    c0 = time.process_time()
     with contextlib.redirect_stdout(io.StringIO()):
-        t_ev, dt = synctoolbox_onsets(take.audio, score)
+        t_ev, wall = synctoolbox_onsets(take.audio, score)
+    dt = (wall, time.process_time() - c0)
     est = per_event(take, ticks, t_ev)
     if key is not None:
         cache.mkdir(parents=True, exist_ok=True)
         key.write_text(json.dumps({"times": [None if not np.isfinite(x) else float(x) for x in est],
-                                   "seconds": dt}))
+                                   "seconds": dt[0], "cpu_seconds": dt[1]}))
     return est, dt, False
 
 
@@ -280,19 +286,20 @@ def main(argv=None) -> int:
     workdir = Path(tmp.name)
     run_ours(takes[0], workdir, args.set)  # warm-up: numba's compiled code loaded
     head = "<=10  <=25  <=50 median signed slip"
-    print(f"{'take':22s} {'events':>6s} {'rows':>5s} | ours {head} {'time':>6s} |"
-          + (f" synctoolbox {head} {'time':>6s} | ratio" if baseline else ""))
+    print(f"{'take':22s} {'events':>6s} {'rows':>5s} | ours {head} {'cpu':>6s} {'wall':>6s} |"
+          + (f" synctoolbox {head} {'cpu':>6s} {'wall':>6s} | ratio (cpu)" if baseline else ""))
     rows = []
     for take in takes:
         est, conf, dt, rep, onsets = run_ours(take, workdir, args.set)
         f = Figures.of(est, take.first_s)
-        row = {"take": take, "ours": f, "t": dt, "conf": conf, "rep": rep}
-        line = f"{take.name:22s} {f.n:6d} {len(onsets):5d} | ours {fmt(f)} {dt:5.2f}s |"
+        row = {"take": take, "ours": f, "t": dt[1], "conf": conf, "rep": rep}
+        line = f"{take.name:22s} {f.n:6d} {len(onsets):5d} | ours {fmt(f)} {dt[1]:5.2f}s {dt[0]:5.2f}s |"
         if baseline:
             b_est, tb, cached = run_synctoolbox(take, args.baseline_cache)
             fb = Figures.of(b_est, take.first_s)
-            row.update(stb=fb, tb=tb)
-            line += f" synctoolbox {fmt(fb)} {tb:5.2f}s{'*' if cached else ' '}| {dt / tb:5.2f}"
+            row.update(stb=fb, tb=tb[1])
+            line += (f" synctoolbox {fmt(fb)} {tb[1]:5.2f}s {tb[0]:5.2f}s{'*' if cached else ' '}| "
+                     f"{dt[1] / tb[1]:5.2f}")
         grouping = rep.get("score_grouping")
         if grouping:
             line += f"  [{grouping}]"
@@ -381,7 +388,7 @@ def main(argv=None) -> int:
                  for r in rows),
              ", ".join(r["take"].name for r in rows if r["ours"].within[25] < r["stb"].within[25]
                        or r["ours"].within[50] < r["stb"].within[50]) or "all"),
-            ("the whole command <= 1/3 of synctoolbox's time on every take",
+            ("the whole command <= 1/3 of synctoolbox's time (CPU) on every take",
              all(r["t"] <= r["tb"] / 3.0 for r in rows),
              f"worst ratio {max(r['t'] / r['tb'] for r in rows):.2f}"),
         ]
