@@ -630,3 +630,77 @@ def test_confidence_grades_the_rise_against_the_typical_event():
     assert conf[0] < 0.3  # hardly a rise at all
     assert np.all(conf[:3] < 0.9)
     assert np.all(conf[6:] >= 0.9)
+
+
+def make_soft_run(seed: int, n_bars: int = 7, quiet_bar: int = 3, sr: int = 22050):
+    """(Score, Recording, truth, quiet events): a figure of four events a bar at a steady
+    tempo — a chord (bass, its third, B3, B4), then E5, C4 and B3 alone (B3 is also in the
+    next chord). In `quiet_bar` the three single notes and the two after the next chord do
+    not sound (keys pressed too softly to strike), and a broadband thump (a pedal's noise)
+    sits halfway between the second and the third of them: what a real take's soft
+    passage looks like to the DP (only rises elsewhere, one of them the next chord's B3)."""
+    rng = np.random.default_rng(seed)
+    notes, truth, quiet, t = [], [], [], 0.4
+    for bar in range(n_bars):
+        bass = 47 + bar % 3
+        for k, ps in enumerate([(bass, bass + 4, 59, 71), (76,), (60,), (59,)]):
+            i = len(truth)
+            for p in ps:
+                notes.append(Note(pitch=p, position=0.5 * i, duration=0.5, id=len(notes)))
+            if (bar == quiet_bar and k > 0) or (bar == quiet_bar + 1 and k in (1, 2)):
+                quiet.append(i)
+            truth.append(t)
+            t += 0.33 + rng.uniform(-0.01, 0.01)
+    score = Score(group_events(notes), title="soft run", source="made-in-code", tempo_bpm=120)
+    y = np.zeros(int((t + 1.5) * sr))
+    for e, t0 in zip(score.events, truth):
+        if e.index in quiet:
+            continue
+        amp = rng.uniform(0.08, 0.2)
+        for k, p in enumerate(e.pitches):
+            s = int(round((t0 + (rng.uniform(0, 0.006) if k else 0.0)) * sr))
+            tone = piano_tone(p, 2.0, sr, amp, rng)
+            y[s:s + len(tone)] += tone[:len(y) - s]
+    k = 4 * quiet_bar + 2
+    s = int(round(0.5 * (truth[k] + truth[k + 1]) * sr))
+    m = int(0.03 * sr)
+    y[s:s + m] += rng.normal(0, 0.15, m) * np.exp(-np.arange(m) / (0.008 * sr))
+    y += rng.normal(0, 1e-4, len(y))
+    y = (0.9 * y / np.max(np.abs(y))).astype(np.float32)
+    return score, Recording(y, sr, source="soft-run.wav"), np.array(truth), np.array(quiet)
+
+
+@pytest.mark.parametrize("seed", [0, 2, 3])
+def test_a_soft_passage_that_does_not_sound_does_not_slip(seed):
+    # the silent notes must not walk, one after the other, onto the thump and onto the
+    # next chord's B3 (pushing that chord off its own onset): every note that sounds is
+    # found, and no run of events lands a whole event off (the silent ones sit between
+    # their neighbours, where the tempo puts them)
+    score, rec, truth, quiet = make_soft_run(seed)
+    o = run(rec, score).outputs["onsets"]
+    err = np.abs(np.where(o.skipped, np.inf, o.times_s) - truth)
+    assert np.all(np.delete(err, quiet) <= 0.050)
+    assert _longest_run(err > 0.100) <= 3
+
+
+def test_slip_runs_finds_a_displaced_run_and_leaves_a_pause_alone():
+    from pianocg_plugins.onset_dp.slips import slip_runs
+
+    nominal = 0.3 * np.arange(30)
+    slope = np.ones(30)
+    w_at = np.full(30, 0.8)
+    steady = nominal + 1.0
+    assert slip_runs(steady, nominal, slope, w_at) == []
+    # events 11..14 each one event late, 15 a third of one (the gap before them too long,
+    # squeezed after): the run is 11..15, bounded by 10 and 16
+    slipped = steady.copy()
+    slipped[11:15] += 0.3
+    slipped[15] += 0.1
+    w_at_weak = w_at.copy()
+    w_at_weak[11] = 0.0  # the one with no rise of its own
+    assert slip_runs(slipped, nominal, slope, w_at_weak) == [(10, 16)]
+    assert slip_runs(slipped, nominal, slope, w_at) == []  # every event on a clear rise
+    # a pause: the gap before event 11 held long, the same tempo after it (no give-back)
+    paused = steady.copy()
+    paused[11:] += 0.4
+    assert slip_runs(paused, nominal, slope, w_at_weak) == []

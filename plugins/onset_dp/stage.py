@@ -22,6 +22,7 @@ from workbench.stages import Param, Problem, Progress, Stage, StageResult
 from .dp import TimePrior, solve_dp
 from .features import ANALYSIS_RATE, MIDI_HI, MIDI_LO, Features, compute_features, to_analysis_rate
 from .refine import margins, refine_frames, roll_onsets
+from .slips import slip_check
 from .tempo import expected_times, tempo_check
 
 FINE_HOP = 128  # samples at the analysis rate: 5.8 ms
@@ -63,6 +64,10 @@ class OnsetParams:
         "after the DP, events placed far from the time their neighbours' local tempo "
         "expects are solved again with a band prior (a wrong note with the next event's "
         "pitch must not pull that event onto itself)", live=True)] = True
+    slip_check: Annotated[bool, Param(
+        "after the tempo check, a run of events displaced together (a gap too long or short "
+        "by most of a beat, given back a few events later, around an event with no rise of "
+        "its own) is solved again towards the times its two ends give it", live=True)] = True
     tempo_prior: Annotated[float, Param(
         "tempo continuity: after a first DP, every event is solved again with its distance "
         "from the time its neighbours' local tempo expects subtracted from W (weight of a "
@@ -165,7 +170,7 @@ class OnsetDP(Stage):
 
     name = "onset_dp"
     title = "Onsets in the audio from the score (DP)"
-    version = "5"  # 5: the confidence grades the rise up to 1.5× the typical event
+    version = "6"  # 6: the slip check (5: the confidence grades the rise up to 1.5× the typical event)
     inputs = ("audio", "score")
     outputs = ("onsets",)
     Params = OnsetParams
@@ -238,6 +243,11 @@ class OnsetDP(Stage):
             frames, moved = tempo_check(frames, f.w, f.n, f.event_set, params.noise, skip, gap,
                                         np.cumsum(prepared.nominal_gap_s), f.hop_s,
                                         cache=prepared.cache)
+        if params.slip_check and prepared.nominal_gap_s is not None:
+            frames, slipped = slip_check(frames, f.w, f.n, f.event_set, params.noise, skip, gap,
+                                         np.cumsum(prepared.nominal_gap_s), f.hop_s,
+                                         cache=prepared.cache)
+            moved += slipped
         if params.tempo_prior > 0 and prepared.nominal_gap_s is not None:
             prior = tempo_prior(frames, np.cumsum(prepared.nominal_gap_s), f.hop_s, params)
             frames, value = solve_dp(f.w, f.n, f.event_set, params.noise, skip, gap, prior=prior)
