@@ -238,16 +238,15 @@ class OnsetDP(Stage):
             band = (np.cumsum(prepared.nominal_gap_s) / f.hop_s + 0.5, int(np.ceil(BAND_S / f.hop_s)))
         frames, value = solve_dp(f.w, f.n, f.event_set, params.noise, skip, gap, band=band)
         dp_s = time.perf_counter() - t0
-        moved = 0
+        moved = slip_moved = 0
         if params.tempo_check and prepared.nominal_gap_s is not None:
             frames, moved = tempo_check(frames, f.w, f.n, f.event_set, params.noise, skip, gap,
                                         np.cumsum(prepared.nominal_gap_s), f.hop_s,
                                         cache=prepared.cache)
         if params.slip_check and prepared.nominal_gap_s is not None:
-            frames, slipped = slip_check(frames, f.w, f.n, f.event_set, params.noise, skip, gap,
-                                         np.cumsum(prepared.nominal_gap_s), f.hop_s,
-                                         cache=prepared.cache)
-            moved += slipped
+            frames, slip_moved = slip_check(frames, f.w, f.n, f.event_set, params.noise, skip, gap,
+                                            np.cumsum(prepared.nominal_gap_s), f.hop_s,
+                                            cache=prepared.cache)
         if params.tempo_prior > 0 and prepared.nominal_gap_s is not None:
             prior = tempo_prior(frames, np.cumsum(prepared.nominal_gap_s), f.hop_s, params)
             frames, value = solve_dp(f.w, f.n, f.event_set, params.noise, skip, gap, prior=prior)
@@ -300,6 +299,7 @@ class OnsetDP(Stage):
                   "frames": int(f.frames), "hop_ms": round(f.hop_s * 1000, 3),
                   "tuning_cents": round(f.tuning * 100, 1), "objective": value,
                   "skipped": int(skipped.sum()), "tempo_moved": int(moved),
+                  "slip_moved": int(slip_moved),
                   "low_confidence": int((placed & (conf < params.low_confidence)).sum()),
                   "median_confidence": float(np.median(conf)) if len(conf) else 0.0,
                   "audio_s": round(f.duration_s, 3)}
