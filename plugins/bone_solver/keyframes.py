@@ -27,9 +27,12 @@ white points a little closer together within their keys). A chord that still can
 be played is reported
 with its span against the hand's widest stretch between those fingers (`max_span`).
 Last, a pose that leaves a striking finger's DIP below its fingertip, or beside its white
-key low over the next one (`_strike_risk`: before the strike the DIP would lead the
-finger into its own key, or the key's travel take it into the neighbour), is solved again
-with that finger arched and its DIP over its own key (`_arch_fix`, `_arch_terms`).
+key low over the next one (`_arch_risk`: before the strike the DIP would lead the
+finger into its own key, or the key's travel take it into the neighbour), or a striking
+finger's segment low over a key beside its own (`_segment_risk`: a finger curled back to
+the front of its white key, its PIP at a black key's top), is solved again with that
+finger arched and its DIP over its own key (`_arch_fix`, `_arch_terms`), and if a
+segment is still low, with the segments held firmly above the key tops.
 
 Loudness enters only through the target speed (`speed_from_velocity`), never here: a
 new dynamic moves the approach, not the contact points.
@@ -346,6 +349,10 @@ class IKSettings:
                                 # this: also soft then stiff, the nearer kept
     fix_err_mm: float = 1.0     # the new pose kept if its keystrokes are within this (or as
                                 # close as before) and it is no longer at risk
+    fix_seg_mm: float = 1.0     # at risk too: a striking finger's DIP, distal middle or PIP over
+                                # a key not its own less than this above that key's top
+    fix_seg_margin_mm: float = 2.0  # ... solved again with the segments this far above the key
+    fix_seg_stiff: float = 100.0    #     tops, this much stiffer (as the contact; `STRIKE_SEG`)
 
 
 # Segment settings that hold the DIP and distal middle of every finger 2-5 2 mm above the
@@ -601,7 +608,7 @@ def _move_strike_points(arm, kin, kf, st, surf, args, bounds, q_prev, wp, q, tip
     return best[1], best[2], best[3], its
 
 
-def _strike_risk(arm, kin, kf, q, st) -> bool:
+def _arch_risk(arm, kin, kf, q, st) -> bool:
     """Whether the pose q leaves a striking finger 2-5 on a white key with its DIP less
     than `fix_arch_mm` above its fingertip (before the strike the DIP leads the finger
     into its own key), or with its DIP beside its key over the next white key (more than
@@ -624,28 +631,95 @@ def _strike_risk(arm, kin, kf, q, st) -> bool:
     return False
 
 
+def _segment_sink_mm(arm, kin, kf, q, st) -> float:
+    """How far (mm) the pose q leaves the lowest DIP, distal middle or PIP of a striking
+    finger 2-5 below `fix_seg_mm` above the top of a key under it that is not its own (0:
+    none): a finger curled back to the front of its white key with the hand over the
+    black keys (a chord with a black key further in) has its PIP at a black key's top, and
+    on its way down to the strike the PIP enters that key; the trajectory's hand IK cannot
+    lift it without taking the tip off its target."""
+    P = kin.points(q[None])[0]
+    worst = 0.0
+    for f, s in kf.strikes.items():
+        if f == 0:
+            continue
+        tip = arm.tips[f]
+        dip = arm.parents[tip]
+        for p in (P[dip], 0.5 * (P[tip] + P[dip]), P[arm.parents[dip]]):
+            k = _key_under(float(p[0]), float(p[1]), SEG_RISK_GROW_MM)
+            if k is not None and k.midi != s.midi:
+                worst = max(worst, k.z1 + st.fix_seg_mm - float(p[2]))
+    return worst
+
+
+def _segment_risk(arm, kin, kf, q, st) -> bool:
+    """Whether the pose q leaves a striking finger's segment low over a key beside its own
+    (`_segment_sink_mm` > 0)."""
+    return _segment_sink_mm(arm, kin, kf, q, st) > 0.0
+
+
+# `_segment_risk` looks at the black keys grown by this (mm) on every side: a PIP at a
+# black key's edge in the keyframe pose is inside it a few ms before the strike, the
+# finger swinging in from the side
+SEG_RISK_GROW_MM = 2.0
+
+
+def _key_under(x: float, y: float, grow: float):
+    """The key whose top is under (x, y), the black keys' boxes grown by `grow` (they
+    come first), or None."""
+    kb = standard_keyboard()
+    for k in kb:
+        if k.black and k.x0 - grow <= x <= k.x1 + grow and k.y0 - grow <= y <= k.y1:
+            return k
+    return kb.key_at(x, y)
+
+
+def _strike_risk(arm, kin, kf, q, st) -> bool:
+    """Whether the pose q leaves a striking finger at risk of entering a key before or
+    as it strikes: `_arch_risk` or `_segment_risk`."""
+    return _arch_risk(arm, kin, kf, q, st) or _segment_risk(arm, kin, kf, q, st)
+
+
 def _arch_fix(arm, kin, kf, st, surf, args, bounds, q_prev, wp, q, tips, errs):
     """A keyframe whose pose leaves a striking finger at risk (`_strike_risk`): solved
     again from that pose with the striking fingers arched (their DIP `arch_mm` above the
     tip, weight `fix_w_arch`) and their DIP and distal middle over their own white keys
-    (`fix_w_lat`); the new pose kept if it is no longer at risk and its keystrokes are
-    within `fix_err_mm` (or no further off than before). Only such keyframes: the arch
-    and the lateral terms on every keyframe change the poses (and through the warm starts
-    the whole chain) where nothing was at risk. Returns (q, tips, errs, iterations)."""
+    (`fix_w_lat`), then — if a segment is still low over a key beside (`_segment_risk`)
+    — with every finger's segments also held `fix_seg_margin_mm` above the key tops,
+    `fix_seg_stiff` times as firmly. A new pose is a candidate if its keystrokes are
+    within `fix_err_mm` (or no further off than before), it is not at `_arch_risk` and
+    its segments sink no deeper (`_segment_sink_mm`) than before; one clear of both beats
+    one that is not, then the nearer (`better`); the search stops at a clear candidate
+    within `fix_ok_mm`. Only such keyframes: the arch and the lateral terms on every
+    keyframe change the poses (and through the warm starts the whole chain) where
+    nothing was at risk. Returns (q, tips, errs, iterations)."""
     if not errs or not _strike_risk(arm, kin, kf, q, st):
         return q, tips, errs, 0
+    sink0 = _segment_sink_mm(arm, kin, kf, q, st)
     fst = replace(st, w_arch=st.fix_w_arch, w_lat=st.fix_w_lat, arch_holds=False)
-    best = None
+    tries = [fst, replace(fst, seg_margin_mm=st.fix_seg_margin_mm, seg_stiff=st.fix_seg_stiff)]
+    best = None            # ((not clear, error), q, tips, errs)
     its = 0
-    for stiff_only in (True, False):
-        q2, tips2, errs2, its2 = _solve_one(arm, kin, kf, fst, surf, args, bounds, q_prev, wp,
-                                            [q], stiff_only=stiff_only)
-        its += its2
-        e2 = max(errs2.values())
-        if e2 <= max(st.fix_err_mm, max(errs.values())) and (best is None or better(e2, best[0])) \
-                and not _strike_risk(arm, kin, kf, q2, st):
-            best = (e2, q2, tips2, errs2)
-        if best is not None and best[0] <= st.fix_ok_mm:
+    for k, fst in enumerate(tries):
+        if k > 0 and (best is not None and not best[0][0] or sink0 <= 0.0):
+            break          # (the stiff segments only for a segment still at risk)
+        for stiff_only in (True, False):
+            q2, tips2, errs2, its2 = _solve_one(arm, kin, kf, fst, surf, args, bounds, q_prev,
+                                                wp, [q], stiff_only=stiff_only)
+            its += its2
+            e2 = max(errs2.values())
+            if e2 > max(st.fix_err_mm, max(errs.values())) or _arch_risk(arm, kin, kf, q2, st):
+                continue
+            sink = _segment_sink_mm(arm, kin, kf, q2, st)
+            if sink > sink0:
+                continue
+            score = (sink > 0.0, e2)
+            if best is None or score[0] < best[0][0] or (score[0] == best[0][0]
+                                                         and better(e2, best[0][1])):
+                best = (score, q2, tips2, errs2)
+            if not best[0][0] and best[0][1] <= st.fix_ok_mm:
+                break
+        if best is not None and not best[0][0] and best[0][1] <= st.fix_ok_mm:
             break
     if best is not None:
         return best[1], best[2], best[3], its
