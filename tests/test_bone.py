@@ -743,6 +743,37 @@ def test_strike_pose_at_risk_is_solved_again_arched_over_its_key():
     assert kb[60].x0 - 0.5 <= dip[0] <= kb[60].x1 + 0.5
 
 
+def test_strike_pose_with_a_segment_low_over_the_next_key_is_solved_again():
+    """A right-hand chord D#4-F4-A4 struck with 2-3-5: the plain keyframe solve leaves a
+    striking finger's segment low over a key beside its own (`_segment_sink_mm`: a PIP
+    under a black key's top, where the hand IK cannot lift it off without taking the tip
+    off its key), with no `_arch_risk` (so only the segment test can call the fix).
+    `_arch_fix` solves it again: every striking finger's DIP, distal middle and PIP at
+    least `fix_seg_mm` above the keys beside, the keystrokes still on their keys."""
+    from pianocg_plugins.bone_solver import keyframes as K
+
+    kb = standard_keyboard()
+    arm = build_arm("R")
+    kin = Kinematics(arm)
+
+    def solve(st):
+        strikes = [K.Strike(i, 0, 0, f, m, 1.0, 1.3, 64, 0.7, kb[m].strike_point())
+                   for i, (f, m) in enumerate(((2, 63), (3, 65), (5, 69)))]
+        K.plan_releases(strikes)
+        frames, _ = K.group_keyframes(strikes, 0)
+        K.solve_keyframes(arm, kin, frames, st)
+        return frames[0]
+
+    st = K.IKSettings()
+    plain = solve(K.IKSettings(fix_w_arch=0.0, fix_w_lat=0.0))
+    assert not K._arch_risk(arm, kin, plain, plain.q, st)
+    assert K._segment_sink_mm(arm, kin, plain, plain.q, st) > 0.5
+    kf = solve(st)
+    assert K._segment_sink_mm(arm, kin, kf, kf.q, st) == 0.0
+    assert not K._strike_risk(arm, kin, kf, kf.q, st)
+    assert max(kf.error_mm.values()) <= st.fix_err_mm
+
+
 def test_nudge_step_leaves_out_a_joint_at_its_limit():
     """The nudge's step (`_nudge_step`) does not push a joint past its range: a joint at
     its limit whose depth gradient asks for more (the little finger's spread at its limit
