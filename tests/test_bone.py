@@ -743,13 +743,13 @@ def test_strike_pose_at_risk_is_solved_again_arched_over_its_key():
     assert kb[60].x0 - 0.5 <= dip[0] <= kb[60].x1 + 0.5
 
 
-def test_strike_pose_with_a_segment_low_over_the_next_key_is_solved_again():
+def test_strike_pose_with_a_pip_low_over_a_black_key_is_solved_again():
     """A right-hand chord D#4-F4-A4 struck with 2-3-5: the plain keyframe solve leaves a
-    striking finger's segment low over a key beside its own (`_segment_sink_mm`: a PIP
-    under a black key's top, where the hand IK cannot lift it off without taking the tip
-    off its key), with no `_arch_risk` (so only the segment test can call the fix).
-    `_arch_fix` solves it again: every striking finger's DIP, distal middle and PIP at
-    least `fix_seg_mm` above the keys beside, the keystrokes still on their keys."""
+    striking finger's PIP low over a black key beside its own (`_segment_sink_mm`: under
+    `fix_seg_mm` above its top, where the hand IK cannot lift it off without taking the
+    tip off its key), with no `_arch_risk` (so only the segment test can call the fix).
+    `_arch_fix` solves it again: every striking finger's PIP at least `fix_seg_mm` above
+    the black keys beside, the keystrokes still on their keys."""
     from pianocg_plugins.bone_solver import keyframes as K
 
     kb = standard_keyboard()

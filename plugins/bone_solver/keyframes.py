@@ -29,7 +29,7 @@ with its span against the hand's widest stretch between those fingers (`max_span
 Last, a pose that leaves a striking finger's DIP below its fingertip, or beside its white
 key low over the next one (`_arch_risk`: before the strike the DIP would lead the
 finger into its own key, or the key's travel take it into the neighbour), or a striking
-finger's segment low over a key beside its own (`_segment_risk`: a finger curled back to
+finger's PIP low over a black key not its own (`_segment_risk`: a finger curled back to
 the front of its white key, its PIP at a black key's top), is solved again with that
 finger arched and its DIP over its own key (`_arch_fix`, `_arch_terms`), and if a
 segment is still low, with the segments held firmly above the key tops.
@@ -349,8 +349,8 @@ class IKSettings:
                                 # this: also soft then stiff, the nearer kept
     fix_err_mm: float = 1.0     # the new pose kept if its keystrokes are within this (or as
                                 # close as before) and it is no longer at risk
-    fix_seg_mm: float = 1.0     # at risk too: a striking finger's DIP, distal middle or PIP over
-                                # a key not its own less than this above that key's top
+    fix_seg_mm: float = 1.0     # at risk too: a striking finger's PIP over a black key not
+                                # its own less than this above that key's top
     fix_seg_margin_mm: float = 2.0  # ... solved again with the segments this far above the key
     fix_seg_stiff: float = 100.0    #     tops, this much stiffer (as the contact; `STRIKE_SEG`)
 
@@ -632,28 +632,28 @@ def _arch_risk(arm, kin, kf, q, st) -> bool:
 
 
 def _segment_sink_mm(arm, kin, kf, q, st) -> float:
-    """How far (mm) the pose q leaves the lowest DIP, distal middle or PIP of a striking
-    finger 2-5 below `fix_seg_mm` above the top of a key under it that is not its own (0:
-    none): a finger curled back to the front of its white key with the hand over the
-    black keys (a chord with a black key further in) has its PIP at a black key's top, and
-    on its way down to the strike the PIP enters that key; the trajectory's hand IK cannot
-    lift it without taking the tip off its target."""
+    """How far (mm) the pose q leaves the lowest PIP of a striking finger 2-5 below
+    `fix_seg_mm` above the top of a black key under it that is not its own (0: none): a
+    finger curled back to the front of its white key with the hand over the black keys
+    (a chord with a black key further in) has its PIP at a black key's top, and on its
+    way down to the strike the PIP enters that key; the trajectory's hand IK cannot lift
+    it without taking the tip off its target. (The DIP and distal middle beside a white
+    key: `_arch_risk`. Only the PIP over a black key: every test more changes more poses,
+    and through the warm starts the whole chain after them.)"""
     P = kin.points(q[None])[0]
     worst = 0.0
     for f, s in kf.strikes.items():
         if f == 0:
             continue
-        tip = arm.tips[f]
-        dip = arm.parents[tip]
-        for p in (P[dip], 0.5 * (P[tip] + P[dip]), P[arm.parents[dip]]):
-            k = _key_under(float(p[0]), float(p[1]), SEG_RISK_GROW_MM)
-            if k is not None and k.midi != s.midi:
-                worst = max(worst, k.z1 + st.fix_seg_mm - float(p[2]))
+        p = P[arm.parents[arm.parents[arm.tips[f]]]]
+        k = _key_under(float(p[0]), float(p[1]), SEG_RISK_GROW_MM)
+        if k is not None and k.black and k.midi != s.midi:
+            worst = max(worst, k.z1 + st.fix_seg_mm - float(p[2]))
     return worst
 
 
 def _segment_risk(arm, kin, kf, q, st) -> bool:
-    """Whether the pose q leaves a striking finger's segment low over a key beside its own
+    """Whether the pose q leaves a striking finger's PIP low over a black key not its own
     (`_segment_sink_mm` > 0)."""
     return _segment_sink_mm(arm, kin, kf, q, st) > 0.0
 
@@ -684,7 +684,7 @@ def _arch_fix(arm, kin, kf, st, surf, args, bounds, q_prev, wp, q, tips, errs):
     """A keyframe whose pose leaves a striking finger at risk (`_strike_risk`): solved
     again from that pose with the striking fingers arched (their DIP `arch_mm` above the
     tip, weight `fix_w_arch`) and their DIP and distal middle over their own white keys
-    (`fix_w_lat`), then — if a segment is still low over a key beside (`_segment_risk`)
+    (`fix_w_lat`), then — if a PIP is still low over a black key beside (`_segment_risk`)
     — with every finger's segments also held `fix_seg_margin_mm` above the key tops,
     `fix_seg_stiff` times as firmly. A new pose is a candidate if its keystrokes are
     within `fix_err_mm` (or no further off than before), it is not at `_arch_risk` and
