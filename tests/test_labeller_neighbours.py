@@ -157,3 +157,52 @@ def test_neighbour_fill_and_its_error_estimate():
             act.append(err[s:e_, i][f].mean())
             guess.append(est[s:e_, i][f].mean())
     assert spearmanr(guess, act)[0] > 0.3
+
+
+def _left_over_case(extra: list[tuple[np.ndarray, int]]):
+    """Marker 0 unplaced, its neighbours 1–3 placed around it; the frame's free points
+    are `extra` (position, frames free so far). Returns what marker 0 takes (-1 none)."""
+    from pianocg_plugins.labeller.ntrack import take_left_over
+
+    true0 = np.array([0.0, 0.0, 0.0])
+    cur = np.array([true0, [120.0, 0, 0], [0, 90.0, 0], [0, 0, 150.0]])
+    cur_ok = np.array([False, True, True, True])
+    nbr = np.full((4, 6), -1, dtype=np.int64)
+    nbr[0, :3] = [1, 2, 3]
+    nb_len = np.zeros((4, 6))
+    nb_len[0, :3] = np.linalg.norm(cur[1:] - true0, axis=1)
+    nb_tol = np.full((4, 6), 2.0)
+    pts = np.array([p for p, _ in extra], dtype=float)
+    age = np.array([a for _, a in extra], dtype=np.int64)
+    free = np.ones(len(pts), dtype=bool)
+    sol = np.full(4, -1, dtype=np.int64)
+    rows = np.array([0, 0, 0, 0], dtype=np.int64)
+    take_left_over(rows, 1, pts, len(pts), free, age, 8, nbr, nb_len, nb_tol, cur, cur_ok, 3.0, 0.0, 2.0, 3, sol)
+    return int(sol[0])
+
+
+def test_left_over_point_reidentified_by_its_links_only():
+    """A marker whose prediction is anywhere takes the one long-free point that keeps
+    its links; not a young point (a ghost), not when two points fit."""
+    right = np.array([0.5, -0.4, 0.3])
+    elsewhere = np.array([400.0, 300.0, -200.0])
+    assert _left_over_case([(elsewhere, 30), (right, 30)]) == 1
+    assert _left_over_case([(right, 3), (elsewhere, 30)]) == -1
+    # the mirror image through the neighbours' plane keeps the same three lengths
+    n = np.cross([-120.0, 90.0, 0], [-120.0, 0, 150.0])
+    n /= np.linalg.norm(n)
+    a = np.array([120.0, 0, 0])
+    mirror = right - 2 * np.dot(right - a, n) * n
+    assert _left_over_case([(right, 30), (mirror, 30)]) == -1
+
+
+def test_free_ages_follow_left_over_points():
+    from pianocg_plugins.labeller.ntrack import free_ages
+
+    prev = np.array([[0.0, 0, 0], [100.0, 0, 0], [0, 100.0, 0]])
+    age_p = np.array([5, -1, 2], dtype=np.int64)       # point 1 was taken
+    now = np.array([[3.0, 0, 0], [101.0, 0, 0], [300.0, 0, 0], [0, 104.0, 0]])
+    free = np.array([True, True, True, False])
+    age = np.zeros(4, dtype=np.int64)
+    free_ages(now, 4, free, prev, 3, age_p, 20.0, age)
+    assert age.tolist() == [6, 0, 0, -1]

@@ -18,7 +18,12 @@ The labeller's tracker for captures of any marker set (the default method). Per 
    `nb_gate_mm` (+ `nb_grow_mm` per frame missing, up to `nb_max_mm`); with no
    neighbour placed, a marker coasts at its last place with a gate growing by
    `coast_grow_mm` per frame;
-4. templates of markers placed with ≥ 3 placed neighbours are renewed — while the
+4. **re-identification from left-over points** — a marker still unplaced takes a point
+   that no marker has taken for a few frames running (not a ghost) when it is the only
+   such point keeping the marker's model links to its placed neighbours, and the marker
+   the only one it fits: this finds a marker whose template is from another pose (never
+   seen since the reference pose, or hidden while the body turned) wherever it is;
+5. templates of markers placed with ≥ 3 placed neighbours are renewed — while the
    marker keeps the model's link lengths to most of them (a swapped pair would
    otherwise become its own template, and never be given back).
 
@@ -65,6 +70,21 @@ class NTrackParams:
     lost_frames: int = 10
     reid_every: int = 30         # frames between re-identifications …
     reid_max: int = 1920         # … doubling up to this while they find nobody lost
+    # re-identification from left-over points (step 4): a marker still unplaced takes a
+    # point no marker has taken for `free_age` frames running (a ghost lasts a few
+    # frames; a marker's point left over after a long occlusion stays), wherever its
+    # prediction is (a template from another pose: a marker unseen since the reference,
+    # or hidden while the body turned), when that point is the only one keeping at least
+    # `free_links` of its model links to the neighbours placed (length ± free_tol ×
+    # tolerance + free_rel × length + free_slack_mm) and breaking none, and the marker
+    # the only one it fits (0: off). Measured with a 150 mm radius around the prediction
+    # instead: worse (cmu_135 85 → 80 %, codamotion 92 → 82 %: a foot's markers took each
+    # other's points)
+    free_links: int = 3
+    free_age: int = 8
+    free_tol: float = 3.0
+    free_rel: float = 0.15
+    free_slack_mm: float = 10.0
 
 
 @nb.njit(cache=True)
@@ -203,16 +223,107 @@ def _solve(rows, nr, pred, rad, pts_f, npts_f, free, sol_p):
         free[sc[i]] = False
 
 
+@nb.njit(cache=True)
+def _commit(rows, nr, sol, pts_f, cur, cur_ok):
+    """Markers rows[:nr] given a point (sol[m] ≥ 0) are placed there."""
+    for a in range(nr):
+        m = rows[a]
+        if sol[m] >= 0:
+            cur_ok[m] = True
+            for i in range(3):
+                cur[m, i] = pts_f[sol[m], i]
+
+
+@nb.njit(cache=True)
+def free_ages(pts_f, n, free, pts_p, n_p, age_p, radius, age):
+    """age[p] for this frame's points: frames running that point p has been free (no
+    marker took it), following each free point to the nearest point of the previous
+    frame within `radius`; -1 for a taken point. age_p: the previous frame's ages."""
+    r2 = radius * radius
+    for p in range(n):
+        if not free[p]:
+            age[p] = -1
+            continue
+        best = r2
+        q_best = -1
+        for q in range(n_p):
+            d2 = 0.0
+            for i in range(3):
+                d2 += (pts_f[p, i] - pts_p[q, i]) ** 2
+            if d2 <= best:
+                best = d2
+                q_best = q
+        age[p] = age_p[q_best] + 1 if q_best >= 0 and age_p[q_best] >= 0 else 0
+
+
+@nb.njit(cache=True)
+def _links_hold(m, p, pts_f, nbr, nb_len, nb_tol, cur, cur_ok, tol, rel, slack):
+    """(links of marker m to placed neighbours that point p keeps, links it breaks)."""
+    good = 0
+    bad = 0
+    for k in range(nbr.shape[1]):
+        o = nbr[m, k]
+        if o < 0 or not cur_ok[o] or nb_len[m, k] <= 0:
+            continue
+        d2 = 0.0
+        for i in range(3):
+            d2 += (pts_f[p, i] - cur[o, i]) ** 2
+        if abs(np.sqrt(d2) - nb_len[m, k]) <= tol * nb_tol[m, k] + rel * nb_len[m, k] + slack:
+            good += 1
+        else:
+            bad += 1
+    return good, bad
+
+
+@nb.njit(cache=True)
+def take_left_over(rows, nr, pts_f, n, free, age, min_age, nbr, nb_len, nb_tol, cur, cur_ok, tol, rel, slack,
+                   min_links, sol):
+    """Markers rows[:nr] take free points at least `min_age` frames old: a pair is taken
+    when the point keeps the marker's links (`_links_hold`: ≥ min_links kept, none
+    broken), no other such point fits the marker and no other marker fits the point.
+    Writes sol[m] (point or -1) and marks taken points not free."""
+    fits = np.zeros((nr, n), dtype=np.bool_)
+    for a in range(nr):
+        m = rows[a]
+        sol[m] = -1
+        for p in range(n):
+            if free[p] and age[p] >= min_age:
+                good, bad = _links_hold(m, p, pts_f, nbr, nb_len, nb_tol, cur, cur_ok, tol, rel, slack)
+                fits[a, p] = bad == 0 and good >= min_links
+    for a in range(nr):
+        p_only = -1
+        count = 0
+        for p in range(n):
+            if fits[a, p]:
+                p_only = p
+                count += 1
+        if count != 1:
+            continue
+        others = 0
+        for b in range(nr):
+            if fits[b, p_only]:
+                others += 1
+        if others == 1:
+            sol[rows[a]] = p_only
+    for a in range(nr):
+        if sol[rows[a]] >= 0:
+            free[sol[rows[a]]] = False
+
+
 @nb.njit(cache=True, nogil=True)
-def run(f_a, f_b, pts, npts, out_slot, nbr, nb_len, nb_tol, x_last, vel, last_f, tmpl_self, tmpl_nb, tmpl_ok, prm, reid_last):
-    """Track frames f_a..f_b-1 (state arrays updated in place). Returns the frame to
+def run(f_a, f_b, pts, npts, out_slot, nbr, nb_len, nb_tol, x_last, vel, last_f, tmpl_self, tmpl_nb, tmpl_ok, prm, reid_last,
+        age_p):
+    """Track frames f_a..f_b-1 (state arrays updated in place; age_p: the free ages
+    of the previous frame's points, `free_ages`). Returns the frame to
     re-identify (the caller then calls again from it), or f_b when done."""
     M = x_last.shape[0]
     K = nbr.shape[1]
     gate, gspeed, check, nbg, nbgrow, nbmax, cgrow, cmax, lshare, lframes, reid_every, smooth = (
         prm[0], prm[1], prm[2], prm[3], prm[4], prm[5], prm[6], prm[7], prm[8], prm[9], prm[10], prm[11])
     hard, tscale, tslack = prm[12], prm[13], prm[14]
+    flinks, fage, ftol, frel, fslack = prm[15], prm[16], prm[17], prm[18], prm[19]
     S = pts.shape[1]
+    age = np.zeros(S, dtype=np.int64)
     pred = np.zeros((M, 3))
     rad = np.zeros(M)
     cur = np.zeros((M, 3))
@@ -250,12 +361,7 @@ def run(f_a, f_b, pts, npts, out_slot, nbr, nb_len, nb_tol, x_last, vel, last_f,
                 rows[nr] = m
                 nr += 1
         _solve(rows, nr, pred, rad, pts_f, n, free, sol)
-        for a in range(nr):
-            m = rows[a]
-            if sol[m] >= 0:
-                cur_ok[m] = True
-                for i in range(3):
-                    cur[m, i] = pts_f[sol[m], i]
+        _commit(rows, nr, sol, pts_f, cur, cur_ok)
         # 2. rigidity check against the neighbours placed
         for a in range(nr):
             m = rows[a]
@@ -299,13 +405,22 @@ def run(f_a, f_b, pts, npts, out_slot, nbr, nb_len, nb_tol, x_last, vel, last_f,
             rows[nr] = m
             nr += 1
         _solve(rows, nr, pred, rad, pts_f, n, free, sol)
-        for a in range(nr):
-            m = rows[a]
-            if sol[m] >= 0:
-                cur_ok[m] = True
-                for i in range(3):
-                    cur[m, i] = pts_f[sol[m], i]
-        # 4. state and templates
+        _commit(rows, nr, sol, pts_f, cur, cur_ok)
+        # 4. re-identification of the markers still unplaced from long-free points
+        free_ages(pts_f, n, free, pts[f - 1] if f > 0 else pts_f, npts[f - 1] if f > 0 else 0, age_p, gate, age)
+        if flinks > 0:
+            nw = 0
+            for a in range(nr):
+                if sol[rows[a]] < 0:
+                    rows[nw] = rows[a]
+                    nw += 1
+            if nw > 0:
+                take_left_over(rows, nw, pts_f, n, free, age, fage, nbr, nb_len, nb_tol, cur, cur_ok, ftol, frel,
+                               fslack, flinks, sol)
+                _commit(rows, nw, sol, pts_f, cur, cur_ok)
+        for p in range(S):
+            age_p[p] = age[p] if p < n and free[p] else -1
+        # 5. state and templates
         for m in range(M):
             if not cur_ok[m]:
                 continue
@@ -366,7 +481,9 @@ class NeighbourTracker:
         p = self.p
         self.prm = np.array([p.gate_mm, p.gate_speed, p.check_mm, p.nb_gate_mm, p.nb_grow_mm, p.nb_max_mm,
                              p.coast_grow_mm, p.coast_max_mm, p.lost_share, p.lost_frames, p.reid_every,
-                             p.smooth_mm, p.hard_mm, p.template_tol, p.template_slack_mm], float)
+                             p.smooth_mm, p.hard_mm, p.template_tol, p.template_slack_mm,
+                             p.free_links, p.free_age, p.free_tol, p.free_rel, p.free_slack_mm], float)
+        self.age_p = np.full(pts.shape[1], -1, dtype=np.int64)
         self.reid_last = np.array([-10 ** 9], dtype=np.int64)
 
     def seed(self, f: int, slots: np.ndarray, only_lost: bool = False) -> int:
@@ -387,7 +504,7 @@ class NeighbourTracker:
         f = f_a
         while f < f_b:
             f = run(f, f_b, self.pts, self.npts, self.slot, self.nbr, self.nb_len, self.nb_tol, self.x_last, self.vel, self.last_f,
-                    self.tmpl_self, self.tmpl_nb, self.tmpl_ok, self.prm, self.reid_last)
+                    self.tmpl_self, self.tmpl_nb, self.tmpl_ok, self.prm, self.reid_last, self.age_p)
             if f < f_b and reidentify is not None:
                 s = reidentify(f)
                 n = self.seed(f, s, only_lost=True) if s is not None else 0
