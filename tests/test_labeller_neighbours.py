@@ -206,3 +206,62 @@ def test_free_ages_follow_left_over_points():
     age = np.zeros(4, dtype=np.int64)
     free_ages(now, 4, free, prev, 3, age_p, 20.0, age)
     assert age.tolist() == [6, 0, 0, -1]
+
+
+def _swap_case(p0: np.ndarray, p1: np.ndarray, fresh0: bool = True,
+               tol: float = 3.0) -> tuple[np.ndarray, np.ndarray]:
+    """Markers 0 and 1 (each other's neighbour, 60 mm apart) placed at p0, p1, their
+    neighbours 2–4 placed where the model's links put them; marker 0 re-acquired this
+    frame (`fresh0`), marker 1 followed by its motion; a link's allowance is `tol` × its
+    2 mm tolerance + 2 mm. Returns (points of 0 and 1 after the swap check, last frames
+    seen)."""
+    from pianocg_plugins.labeller.ntrack import swap_check
+
+    true = np.array([[0.0, 0, 0], [60.0, 0, 0], [-100.0, 0, 0], [0, 110.0, 0], [160.0, 20.0, 0]])
+    cur = true.copy()
+    cur[0], cur[1] = p0, p1
+    cur_ok = np.ones(5, dtype=bool)
+    nbr = np.full((5, 6), -1, dtype=np.int64)
+    nbr[0, :4] = [1, 2, 3, 4]
+    nbr[1, :4] = [0, 2, 3, 4]
+    nb_len = np.zeros((5, 6))
+    for m in (0, 1):
+        nb_len[m, :4] = np.linalg.norm(true[nbr[m, :4]] - true[m], axis=1)
+    nb_tol = np.full((5, 6), 2.0)
+    fresh = np.array([fresh0, False, False, False, False])
+    sol = np.arange(5, dtype=np.int64)
+    last_f = np.full(5, 99, dtype=np.int64)
+    swap_check(cur, cur_ok, fresh, sol, last_f, 100, nbr, nb_len, nb_tol, tol, 0.0, 2.0)
+    return cur[:2], last_f[:2]
+
+
+def test_swap_check_gives_a_re_acquired_marker_its_partners_point():
+    """Two markers re-found each on the other's point (a hand after a fast move) swap
+    back, their motion restarting; a marker followed by its motion is not questioned,
+    and a swap that would still break a link is not made."""
+    a, b = np.array([0.3, -0.2, 0.1]), np.array([60.2, 0.1, -0.3])
+    (q0, q1), last = _swap_case(b, a)
+    assert np.allclose(q0, a) and np.allclose(q1, b)
+    assert (last < 99).all()
+    (q0, q1), last = _swap_case(b, a, fresh0=False)
+    assert np.allclose(q0, b) and np.allclose(q1, a) and (last == 99).all()
+    # marker 0 on a point that fits neither: no swap
+    off = np.array([30.0, -70.0, 40.0])
+    (q0, q1), _ = _swap_case(off, a)
+    assert np.allclose(q0, off) and np.allclose(q1, a)
+    # allowances so wide that no link breaks either way (a 200-frame model's loose
+    # links): the swapped pair's far smaller link error still tells
+    (q0, q1), _ = _swap_case(b, a, tol=30.0)
+    assert np.allclose(q0, a) and np.allclose(q1, b)
+    (q0, q1), _ = _swap_case(a + 1.0, b - 1.0, tol=30.0)
+    assert np.allclose(q0, a + 1.0) and np.allclose(q1, b - 1.0)
+
+
+def test_method_choice_keeps_the_link_and_cluster_method_in_a_tie():
+    from pianocg_plugins.labeller.choose import TIE_SHARE, pick_method
+
+    assert pick_method({"neighbours": 0.90, "model": 0.56}) == "neighbours"
+    assert pick_method({"neighbours": 0.8416, "model": 0.8407}) == "neighbours"
+    assert pick_method({"neighbours": 0.928, "model": 0.944}) == "model"
+    assert pick_method({"neighbours": 0.85754, "model": 0.85754 - TIE_SHARE / 2}) == "model"
+    assert pick_method({"neighbours": 0.5}) == "neighbours"

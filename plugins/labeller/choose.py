@@ -8,7 +8,8 @@ a point on another marker, or a ghost, breaks links by far more). A method that 
 more points, and the right ones, scores higher. Measured: on the synthetic hand–arm
 takes the link-and-cluster method scores higher (94.4 % vs 92.8 %), on real full-body
 captures from other systems the neighbour method (90 % vs 56 %, 85 % vs 54 %) — the
-same order as their accuracies against the truth.
+same order as their accuracies against the truth. Where the two scores are within
+`TIE_SHARE` the link-and-cluster method is kept (`pick_method`).
 """
 
 from __future__ import annotations
@@ -23,6 +24,12 @@ LINK_TOL_SCALE = 2.0
 LINK_REL = 0.1
 LINK_SLACK_MM = 5.0
 AGREE_SHARE = 0.5
+# scores this near (a share of all marker-frames) are a tie, and a tie keeps the
+# link-and-cluster method (it also relabels segments and repairs swaps). Measured on
+# guitar_strum: the two scores differ by 7 marker-frames of 90,300 (85.754 / 85.746 %)
+# while the accuracies are 95.4 / 99.9 % — wrong labels along one finger's chain keep
+# the loose links, so the score cannot tell the methods apart there
+TIE_SHARE = 1e-4
 
 
 def consistent_share(ma: ModelArrays, cap: Capture) -> float:
@@ -43,3 +50,11 @@ def consistent_share(ma: ModelArrays, cap: Capture) -> float:
     np.add.at(tot, ma.lb, seen.T)
     lab = ~np.isnan(P).any(axis=2)
     return float((lab & (good.T >= AGREE_SHARE * tot.T)).sum() / max(lab.size, 1))
+
+
+def pick_method(scores: dict[str, float], tie: float = TIE_SHARE) -> str:
+    """The method with the highest `consistent_share`; within `tie` of the best, the
+    link-and-cluster method ("model") when it is among them."""
+    best = max(scores.values())
+    tied = [n for n, v in scores.items() if best - v <= tie]
+    return "model" if "model" in tied else max(tied, key=lambda n: scores[n])

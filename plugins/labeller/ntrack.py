@@ -23,6 +23,9 @@ The labeller's tracker for captures of any marker set (the default method). Per 
    such point keeping the marker's model links to its placed neighbours, and the marker
    the only one it fits: this finds a marker whose template is from another pose (never
    seen since the reference pose, or hidden while the body turned) wherever it is;
+   then a marker re-acquired this frame swaps points with a neighbour when the pair
+   keeps the model's links clearly better swapped (two markers lost together and
+   re-found each on the other's point);
 5. templates of markers placed with ≥ 3 placed neighbours are renewed — while the
    marker keeps the model's link lengths to most of them (a swapped pair would
    otherwise become its own template, and never be given back).
@@ -45,6 +48,12 @@ from .track import BIG, _assign
 NEVER = -(10 ** 9)      # last frame seen of a marker never seen
 P_REID = 10             # index of reid_every in the kernel's parameter vector
 OUTLIER_MM = 3.0        # a neighbour this far (+ 2 × rms) off the rigid fit is left out of it
+SWAP_CAP = 3.0          # a link's error counts at most this many allowances in the swap check,
+SWAP_MIN_BROKEN = 2     # which swaps a pair breaking at least this many links as placed (none swapped),
+# or a pair whose summed link error (in allowances) of at least SWAP_MIN_ERR falls below
+# SWAP_RATIO of it swapped (measured 0.5 / 1.0: guitar_benddual 97.5 → 97.4 %)
+SWAP_RATIO = 0.35
+SWAP_MIN_ERR = 1.5
 
 
 @dataclass
@@ -85,6 +94,13 @@ class NTrackParams:
     free_tol: float = 3.0
     free_rel: float = 0.15
     free_slack_mm: float = 10.0
+    # step 4b (swap_check): a re-acquired marker swaps points with a placed neighbour
+    # when the pair fits the model's links clearly better swapped (links judged as in
+    # step 4: free_tol, free_rel, free_slack_mm). Measured, not kept: questioning every
+    # marker, not only re-acquired ones (cmu_85 95 → 92 %), or any swap that breaks
+    # fewer links (cmu_85 → 86 %: a head's left and right markers swapped); handing the
+    # point to an unplaced neighbour that fits it (guitar_pick1 98.9 → 96.6 %)
+    swap_check: bool = True
 
 
 @nb.njit(cache=True)
@@ -276,6 +292,71 @@ def _links_hold(m, p, pts_f, nbr, nb_len, nb_tol, cur, cur_ok, tol, rel, slack):
 
 
 @nb.njit(cache=True)
+def _link_fit(m, x, skip, nbr, nb_len, nb_tol, cur, cur_ok, tol, rel, slack):
+    """(links kept, links broken, summed error in units of the allowance, capped at
+    SWAP_CAP each) of marker m placed at x against its placed neighbours but `skip`."""
+    good = 0
+    bad = 0
+    err = 0.0
+    for k in range(nbr.shape[1]):
+        o = nbr[m, k]
+        if o < 0 or o == skip or not cur_ok[o] or nb_len[m, k] <= 0:
+            continue
+        d2 = 0.0
+        for i in range(3):
+            d2 += (x[i] - cur[o, i]) ** 2
+        lim = tol * nb_tol[m, k] + rel * nb_len[m, k] + slack
+        e = abs(np.sqrt(d2) - nb_len[m, k]) / lim
+        if e <= 1.0:
+            good += 1
+        else:
+            bad += 1
+        err += min(e, SWAP_CAP)
+    return good, bad, err
+
+
+@nb.njit(cache=True)
+def swap_check(cur, cur_ok, fresh, sol, last_f, f, nbr, nb_len, nb_tol, tol, rel, slack):
+    """Step 4b: a marker re-acquired this frame (`fresh`) swaps points with a placed
+    neighbour when the pair fits the model's links better swapped — breaking none of
+    them where the pair as placed breaks at least two, or, breaking no more and keeping
+    as many, with at most SWAP_RATIO of the pair's summed link error (links judged as in
+    `_link_fit`; the loose allowance alone rarely sees a swap of markers 60 mm apart).
+    This is two markers of a hand lost together in a fast move and re-found each on the
+    other's point, or a head marker on its partner's. Only re-acquired markers are
+    questioned: a marker followed by its motion keeps its point."""
+    M = cur.shape[0]
+    x = np.zeros(3)
+    for m in range(M):
+        if not cur_ok[m] or not fresh[m]:
+            continue
+        for k in range(nbr.shape[1]):
+            o = nbr[m, k]
+            if o < 0 or not cur_ok[o]:
+                continue
+            gm, bm, em = _link_fit(m, cur[m], o, nbr, nb_len, nb_tol, cur, cur_ok, tol, rel, slack)
+            go, bo, eo = _link_fit(o, cur[o], m, nbr, nb_len, nb_tol, cur, cur_ok, tol, rel, slack)
+            gm2, bm2, em2 = _link_fit(m, cur[o], o, nbr, nb_len, nb_tol, cur, cur_ok, tol, rel, slack)
+            go2, bo2, eo2 = _link_fit(o, cur[m], m, nbr, nb_len, nb_tol, cur, cur_ok, tol, rel, slack)
+            strict = bm2 + bo2 == 0 and bm + bo >= SWAP_MIN_BROKEN and em2 + eo2 < em + eo and gm2 + go2 >= gm + go
+            ratio = (bm2 + bo2 <= bm + bo and gm2 + go2 >= gm + go and em + eo >= SWAP_MIN_ERR
+                     and em2 + eo2 < SWAP_RATIO * (em + eo))
+            if strict or ratio:
+                for i in range(3):
+                    x[i] = cur[m, i]
+                    cur[m, i] = cur[o, i]
+                    cur[o, i] = x[i]
+                sm = sol[m]
+                sol[m] = sol[o]
+                sol[o] = sm
+                # (their motion restarts here: last frame's velocity was from each
+                # other's points)
+                last_f[m] = min(last_f[m], f - 2)
+                last_f[o] = min(last_f[o], f - 2)
+                break
+
+
+@nb.njit(cache=True)
 def take_left_over(rows, nr, pts_f, n, free, age, min_age, nbr, nb_len, nb_tol, cur, cur_ok, tol, rel, slack,
                    min_links, sol):
     """Markers rows[:nr] take free points at least `min_age` frames old: a pair is taken
@@ -322,12 +403,14 @@ def run(f_a, f_b, pts, npts, out_slot, nbr, nb_len, nb_tol, x_last, vel, last_f,
         prm[0], prm[1], prm[2], prm[3], prm[4], prm[5], prm[6], prm[7], prm[8], prm[9], prm[10], prm[11])
     hard, tscale, tslack = prm[12], prm[13], prm[14]
     flinks, fage, ftol, frel, fslack = prm[15], prm[16], prm[17], prm[18], prm[19]
+    swap_on = prm[20]
     S = pts.shape[1]
     age = np.zeros(S, dtype=np.int64)
     pred = np.zeros((M, 3))
     rad = np.zeros(M)
     cur = np.zeros((M, 3))
     cur_ok = np.zeros(M, dtype=np.bool_)
+    fresh = np.zeros(M, dtype=np.bool_)
     sol = np.full(M, -1, dtype=np.int64)
     rows = np.zeros(M, dtype=np.int64)
     free = np.zeros(S, dtype=np.bool_)
@@ -384,6 +467,8 @@ def run(f_a, f_b, pts, npts, out_slot, nbr, nb_len, nb_tol, x_last, vel, last_f,
                 free[sol[m]] = True
                 sol[m] = -1
         # 3. re-acquisition from the neighbours (or coasting)
+        for m in range(M):
+            fresh[m] = not cur_ok[m]
         nr = 0
         for m in range(M):
             if cur_ok[m]:
@@ -418,6 +503,9 @@ def run(f_a, f_b, pts, npts, out_slot, nbr, nb_len, nb_tol, x_last, vel, last_f,
                 take_left_over(rows, nw, pts_f, n, free, age, fage, nbr, nb_len, nb_tol, cur, cur_ok, ftol, frel,
                                fslack, flinks, sol)
                 _commit(rows, nw, sol, pts_f, cur, cur_ok)
+        # 4b. a re-acquired marker on a neighbour's point swaps with it (swap_check)
+        if swap_on > 0:
+            swap_check(cur, cur_ok, fresh, sol, last_f, f, nbr, nb_len, nb_tol, ftol, frel, fslack)
         for p in range(S):
             age_p[p] = age[p] if p < n and free[p] else -1
         # 5. state and templates
@@ -482,7 +570,8 @@ class NeighbourTracker:
         self.prm = np.array([p.gate_mm, p.gate_speed, p.check_mm, p.nb_gate_mm, p.nb_grow_mm, p.nb_max_mm,
                              p.coast_grow_mm, p.coast_max_mm, p.lost_share, p.lost_frames, p.reid_every,
                              p.smooth_mm, p.hard_mm, p.template_tol, p.template_slack_mm,
-                             p.free_links, p.free_age, p.free_tol, p.free_rel, p.free_slack_mm], float)
+                             p.free_links, p.free_age, p.free_tol, p.free_rel, p.free_slack_mm,
+                             float(p.swap_check)], float)
         self.age_p = np.full(pts.shape[1], -1, dtype=np.int64)
         self.reid_last = np.array([-10 ** 9], dtype=np.int64)
 

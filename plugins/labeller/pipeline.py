@@ -24,7 +24,7 @@ from workbench.errors import InputError
 from workbench.model import Capture, MarkerSet
 from workbench.stages import Problem
 
-from .choose import consistent_share
+from .choose import consistent_share, pick_method
 from .fill import FillParams, fill_gaps
 from .nfill import NFillParams
 from .nlabel import first_frame, fills_of, label_neighbours
@@ -293,7 +293,7 @@ def _label_auto(cap: Capture, ms: MarkerSet, params: LabelParams, progress, path
     if not runs:
         raise refused
     scores = {name: consistent_share(r.model, r.capture) for name, r in runs.items()}
-    pick = max(scores, key=lambda n: (scores[n], n == "neighbours"))
+    pick = pick_method(scores)
     best = runs[pick]
     best.report["method"] = pick
     best.report["method_scores"] = scores
