@@ -208,13 +208,13 @@ def test_free_ages_follow_left_over_points():
     assert age.tolist() == [6, 0, 0, -1]
 
 
-def _swap_case(p0: np.ndarray, p1: np.ndarray, fresh0: bool = True,
-               tol: float = 3.0) -> tuple[np.ndarray, np.ndarray]:
+def _swap_case(p0: np.ndarray, p1: np.ndarray, fresh0: bool = True, tol: float = 3.0,
+               lost1: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Markers 0 and 1 (each other's neighbour, 60 mm apart) placed at p0, p1, their
     neighbours 2–4 placed where the model's links put them; marker 0 re-acquired this
     frame (`fresh0`), marker 1 followed by its motion; a link's allowance is `tol` × its
-    2 mm tolerance + 2 mm. Returns (points of 0 and 1 after the swap check, last frames
-    seen)."""
+    2 mm tolerance + 2 mm; marker 1 unplaced, lost `lost1` frames ago, when given.
+    Returns (points of 0 and 1 after the swap check, last frames seen, placed flags)."""
     from pianocg_plugins.labeller.ntrack import swap_check
 
     true = np.array([[0.0, 0, 0], [60.0, 0, 0], [-100.0, 0, 0], [0, 110.0, 0], [160.0, 20.0, 0]])
@@ -231,8 +231,11 @@ def _swap_case(p0: np.ndarray, p1: np.ndarray, fresh0: bool = True,
     fresh = np.array([fresh0, False, False, False, False])
     sol = np.arange(5, dtype=np.int64)
     last_f = np.full(5, 99, dtype=np.int64)
+    if lost1 is not None:
+        cur_ok[1] = False
+        last_f[1] = 100 - lost1
     swap_check(cur, cur_ok, fresh, sol, last_f, 100, nbr, nb_len, nb_tol, tol, 0.0, 2.0)
-    return cur[:2], last_f[:2]
+    return cur[:2], last_f[:2], cur_ok[:2]
 
 
 def test_swap_check_gives_a_re_acquired_marker_its_partners_point():
@@ -240,21 +243,31 @@ def test_swap_check_gives_a_re_acquired_marker_its_partners_point():
     back, their motion restarting; a marker followed by its motion is not questioned,
     and a swap that would still break a link is not made."""
     a, b = np.array([0.3, -0.2, 0.1]), np.array([60.2, 0.1, -0.3])
-    (q0, q1), last = _swap_case(b, a)
+    (q0, q1), last, _ = _swap_case(b, a)
     assert np.allclose(q0, a) and np.allclose(q1, b)
     assert (last < 99).all()
-    (q0, q1), last = _swap_case(b, a, fresh0=False)
+    (q0, q1), last, _ = _swap_case(b, a, fresh0=False)
     assert np.allclose(q0, b) and np.allclose(q1, a) and (last == 99).all()
     # marker 0 on a point that fits neither: no swap
     off = np.array([30.0, -70.0, 40.0])
-    (q0, q1), _ = _swap_case(off, a)
+    (q0, q1), _, _ = _swap_case(off, a)
     assert np.allclose(q0, off) and np.allclose(q1, a)
     # allowances so wide that no link breaks either way (a 200-frame model's loose
     # links): the swapped pair's far smaller link error still tells
-    (q0, q1), _ = _swap_case(b, a, tol=30.0)
+    (q0, q1), _, _ = _swap_case(b, a, tol=30.0)
     assert np.allclose(q0, a) and np.allclose(q1, b)
-    (q0, q1), _ = _swap_case(a + 1.0, b - 1.0, tol=30.0)
+    (q0, q1), _, _ = _swap_case(a + 1.0, b - 1.0, tol=30.0)
     assert np.allclose(q0, a + 1.0) and np.allclose(q1, b - 1.0)
+
+
+def test_swap_check_hands_a_point_to_the_neighbour_lost_just_before():
+    """A marker re-acquired on the point of a neighbour lost a few frames ago gives it
+    to that neighbour; one lost long ago (its links from another pose) gets nothing."""
+    b = np.array([60.2, 0.1, -0.3])
+    (q0, q1), last, ok = _swap_case(b, np.zeros(3), lost1=10)
+    assert ok.tolist() == [False, True] and np.allclose(q1, b) and last[1] < 99
+    (q0, q1), last, ok = _swap_case(b, np.zeros(3), lost1=500)
+    assert ok.tolist() == [True, False] and np.allclose(q0, b)
 
 
 def test_method_choice_keeps_the_link_and_cluster_method_in_a_tie():

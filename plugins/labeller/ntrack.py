@@ -53,6 +53,10 @@ SWAP_MIN_BROKEN = 2     # which swaps a pair breaking at least this many links a
 # or a pair whose summed link error (in allowances) of at least SWAP_MIN_ERR falls below
 # SWAP_RATIO of it swapped (measured 0.5 / 1.0: guitar_benddual 97.5 → 97.4 %)
 SWAP_RATIO = 0.35
+# … and hands a re-acquired marker's point to an unplaced neighbour lost at most
+# HANDOFF_FRAMES ago whose link error there is below SWAP_RATIO of the marker's (measured
+# with no limit: cmu_85 +1.6 pp but qualisys 47.6 → 47.2 %: long-lost markers' links)
+HANDOFF_FRAMES = 30
 SWAP_MIN_ERR = 1.5
 
 
@@ -99,7 +103,8 @@ class NTrackParams:
     # step 4: free_tol, free_rel, free_slack_mm). Measured, not kept: questioning every
     # marker, not only re-acquired ones (cmu_85 95 → 92 %), or any swap that breaks
     # fewer links (cmu_85 → 86 %: a head's left and right markers swapped); handing the
-    # point to an unplaced neighbour that fits it (guitar_pick1 98.9 → 96.6 %)
+    # point to any unplaced neighbour that breaks none of its links (guitar_pick1
+    # 98.9 → 96.6 %)
     swap_check: bool = True
 
 
@@ -322,9 +327,11 @@ def swap_check(cur, cur_ok, fresh, sol, last_f, f, nbr, nb_len, nb_tol, tol, rel
     them where the pair as placed breaks at least two, or, breaking no more and keeping
     as many, with at most SWAP_RATIO of the pair's summed link error (links judged as in
     `_link_fit`; the loose allowance alone rarely sees a swap of markers 60 mm apart).
-    This is two markers of a hand lost together in a fast move and re-found each on the
-    other's point, or a head marker on its partner's. Only re-acquired markers are
-    questioned: a marker followed by its motion keeps its point."""
+    It hands the point to an unplaced neighbour lost at most HANDOFF_FRAMES ago whose
+    link error there is below SWAP_RATIO of the marker's (breaking no more, keeping as
+    many, at least two). This is two markers of a hand lost together in a fast move and
+    re-found each on the other's point, or a head marker on its partner's. Only
+    re-acquired markers are questioned: a marker followed by its motion keeps its point."""
     M = cur.shape[0]
     x = np.zeros(3)
     for m in range(M):
@@ -332,7 +339,21 @@ def swap_check(cur, cur_ok, fresh, sol, last_f, f, nbr, nb_len, nb_tol, tol, rel
             continue
         for k in range(nbr.shape[1]):
             o = nbr[m, k]
-            if o < 0 or not cur_ok[o]:
+            if o < 0:
+                continue
+            if not cur_ok[o]:
+                if f - last_f[o] <= HANDOFF_FRAMES:
+                    g0, b0, e0 = _link_fit(m, cur[m], o, nbr, nb_len, nb_tol, cur, cur_ok, tol, rel, slack)
+                    g1, b1, e1 = _link_fit(o, cur[m], m, nbr, nb_len, nb_tol, cur, cur_ok, tol, rel, slack)
+                    if b1 <= b0 and g1 >= g0 and g1 >= 2 and e0 >= SWAP_MIN_ERR and e1 < SWAP_RATIO * e0:
+                        for i in range(3):
+                            cur[o, i] = cur[m, i]
+                        cur_ok[o] = True
+                        cur_ok[m] = False
+                        sol[o] = sol[m]
+                        sol[m] = -1
+                        last_f[o] = min(last_f[o], f - 2)
+                        break
                 continue
             gm, bm, em = _link_fit(m, cur[m], o, nbr, nb_len, nb_tol, cur, cur_ok, tol, rel, slack)
             go, bo, eo = _link_fit(o, cur[o], m, nbr, nb_len, nb_tol, cur, cur_ok, tol, rel, slack)
