@@ -157,3 +157,124 @@ def test_neighbour_fill_and_its_error_estimate():
             act.append(err[s:e_, i][f].mean())
             guess.append(est[s:e_, i][f].mean())
     assert spearmanr(guess, act)[0] > 0.3
+
+
+def _left_over_case(extra: list[tuple[np.ndarray, int]]):
+    """Marker 0 unplaced, its neighbours 1–3 placed around it; the frame's free points
+    are `extra` (position, frames free so far). Returns what marker 0 takes (-1 none)."""
+    from pianocg_plugins.labeller.ntrack import take_left_over
+
+    true0 = np.array([0.0, 0.0, 0.0])
+    cur = np.array([true0, [120.0, 0, 0], [0, 90.0, 0], [0, 0, 150.0]])
+    cur_ok = np.array([False, True, True, True])
+    nbr = np.full((4, 6), -1, dtype=np.int64)
+    nbr[0, :3] = [1, 2, 3]
+    nb_len = np.zeros((4, 6))
+    nb_len[0, :3] = np.linalg.norm(cur[1:] - true0, axis=1)
+    nb_tol = np.full((4, 6), 2.0)
+    pts = np.array([p for p, _ in extra], dtype=float)
+    age = np.array([a for _, a in extra], dtype=np.int64)
+    free = np.ones(len(pts), dtype=bool)
+    sol = np.full(4, -1, dtype=np.int64)
+    rows = np.array([0, 0, 0, 0], dtype=np.int64)
+    take_left_over(rows, 1, pts, len(pts), free, age, 8, nbr, nb_len, nb_tol, cur, cur_ok, 3.0, 0.0, 2.0, 3, sol)
+    return int(sol[0])
+
+
+def test_left_over_point_reidentified_by_its_links_only():
+    """A marker whose prediction is anywhere takes the one long-free point that keeps
+    its links; not a young point (a ghost), not when two points fit."""
+    right = np.array([0.5, -0.4, 0.3])
+    elsewhere = np.array([400.0, 300.0, -200.0])
+    assert _left_over_case([(elsewhere, 30), (right, 30)]) == 1
+    assert _left_over_case([(right, 3), (elsewhere, 30)]) == -1
+    # the mirror image through the neighbours' plane keeps the same three lengths
+    n = np.cross([-120.0, 90.0, 0], [-120.0, 0, 150.0])
+    n /= np.linalg.norm(n)
+    a = np.array([120.0, 0, 0])
+    mirror = right - 2 * np.dot(right - a, n) * n
+    assert _left_over_case([(right, 30), (mirror, 30)]) == -1
+
+
+def test_free_ages_follow_left_over_points():
+    from pianocg_plugins.labeller.ntrack import free_ages
+
+    prev = np.array([[0.0, 0, 0], [100.0, 0, 0], [0, 100.0, 0]])
+    age_p = np.array([5, -1, 2], dtype=np.int64)       # point 1 was taken
+    now = np.array([[3.0, 0, 0], [101.0, 0, 0], [300.0, 0, 0], [0, 104.0, 0]])
+    free = np.array([True, True, True, False])
+    age = np.zeros(4, dtype=np.int64)
+    free_ages(now, 4, free, prev, 3, age_p, 20.0, age)
+    assert age.tolist() == [6, 0, 0, -1]
+
+
+def _swap_case(p0: np.ndarray, p1: np.ndarray, fresh0: bool = True, tol: float = 3.0,
+               lost1: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Markers 0 and 1 (each other's neighbour, 60 mm apart) placed at p0, p1, their
+    neighbours 2–4 placed where the model's links put them; marker 0 re-acquired this
+    frame (`fresh0`), marker 1 followed by its motion; a link's allowance is `tol` × its
+    2 mm tolerance + 2 mm; marker 1 unplaced, lost `lost1` frames ago, when given.
+    Returns (points of 0 and 1 after the swap check, last frames seen, placed flags)."""
+    from pianocg_plugins.labeller.ntrack import swap_check
+
+    true = np.array([[0.0, 0, 0], [60.0, 0, 0], [-100.0, 0, 0], [0, 110.0, 0], [160.0, 20.0, 0]])
+    cur = true.copy()
+    cur[0], cur[1] = p0, p1
+    cur_ok = np.ones(5, dtype=bool)
+    nbr = np.full((5, 6), -1, dtype=np.int64)
+    nbr[0, :4] = [1, 2, 3, 4]
+    nbr[1, :4] = [0, 2, 3, 4]
+    nb_len = np.zeros((5, 6))
+    for m in (0, 1):
+        nb_len[m, :4] = np.linalg.norm(true[nbr[m, :4]] - true[m], axis=1)
+    nb_tol = np.full((5, 6), 2.0)
+    fresh = np.array([fresh0, False, False, False, False])
+    sol = np.arange(5, dtype=np.int64)
+    last_f = np.full(5, 99, dtype=np.int64)
+    if lost1 is not None:
+        cur_ok[1] = False
+        last_f[1] = 100 - lost1
+    swap_check(cur, cur_ok, fresh, sol, last_f, 100, nbr, nb_len, nb_tol, tol, 0.0, 2.0)
+    return cur[:2], last_f[:2], cur_ok[:2]
+
+
+def test_swap_check_gives_a_re_acquired_marker_its_partners_point():
+    """Two markers re-found each on the other's point (a hand after a fast move) swap
+    back, their motion restarting; a marker followed by its motion is not questioned,
+    and a swap that would still break a link is not made."""
+    a, b = np.array([0.3, -0.2, 0.1]), np.array([60.2, 0.1, -0.3])
+    (q0, q1), last, _ = _swap_case(b, a)
+    assert np.allclose(q0, a) and np.allclose(q1, b)
+    assert (last < 99).all()
+    (q0, q1), last, _ = _swap_case(b, a, fresh0=False)
+    assert np.allclose(q0, b) and np.allclose(q1, a) and (last == 99).all()
+    # marker 0 on a point that fits neither: no swap
+    off = np.array([30.0, -70.0, 40.0])
+    (q0, q1), _, _ = _swap_case(off, a)
+    assert np.allclose(q0, off) and np.allclose(q1, a)
+    # allowances so wide that no link breaks either way (a 200-frame model's loose
+    # links): the swapped pair's far smaller link error still tells
+    (q0, q1), _, _ = _swap_case(b, a, tol=30.0)
+    assert np.allclose(q0, a) and np.allclose(q1, b)
+    (q0, q1), _, _ = _swap_case(a + 1.0, b - 1.0, tol=30.0)
+    assert np.allclose(q0, a + 1.0) and np.allclose(q1, b - 1.0)
+
+
+def test_swap_check_hands_a_point_to_the_neighbour_lost_just_before():
+    """A marker re-acquired on the point of a neighbour lost a few frames ago gives it
+    to that neighbour; one lost long ago (its links from another pose) gets nothing."""
+    b = np.array([60.2, 0.1, -0.3])
+    (q0, q1), last, ok = _swap_case(b, np.zeros(3), lost1=10)
+    assert ok.tolist() == [False, True] and np.allclose(q1, b) and last[1] < 99
+    (q0, q1), last, ok = _swap_case(b, np.zeros(3), lost1=500)
+    assert ok.tolist() == [True, False] and np.allclose(q0, b)
+
+
+def test_method_choice_keeps_the_link_and_cluster_method_in_a_tie():
+    from pianocg_plugins.labeller.choose import TIE_SHARE, pick_method
+
+    assert pick_method({"neighbours": 0.90, "model": 0.56}) == "neighbours"
+    assert pick_method({"neighbours": 0.8416, "model": 0.8407}) == "neighbours"
+    assert pick_method({"neighbours": 0.928, "model": 0.944}) == "model"
+    assert pick_method({"neighbours": 0.85754, "model": 0.85754 - TIE_SHARE / 2}) == "model"
+    assert pick_method({"neighbours": 0.5}) == "neighbours"

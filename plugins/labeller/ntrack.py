@@ -18,7 +18,15 @@ The labeller's tracker for captures of any marker set (the default method). Per 
    `nb_gate_mm` (+ `nb_grow_mm` per frame missing, up to `nb_max_mm`); with no
    neighbour placed, a marker coasts at its last place with a gate growing by
    `coast_grow_mm` per frame;
-4. templates of markers placed with ≥ 3 placed neighbours are renewed — while the
+4. **re-identification from left-over points** — a marker still unplaced takes a point
+   that no marker has taken for a few frames running (not a ghost) when it is the only
+   such point keeping the marker's model links to its placed neighbours, and the marker
+   the only one it fits: this finds a marker whose template is from another pose (never
+   seen since the reference pose, or hidden while the body turned) wherever it is;
+   then a marker re-acquired this frame swaps points with a neighbour when the pair
+   keeps the model's links clearly better swapped (two markers lost together and
+   re-found each on the other's point);
+5. templates of markers placed with ≥ 3 placed neighbours are renewed — while the
    marker keeps the model's link lengths to most of them (a swapped pair would
    otherwise become its own template, and never be given back).
 
@@ -40,6 +48,16 @@ from .track import BIG, _assign
 NEVER = -(10 ** 9)      # last frame seen of a marker never seen
 P_REID = 10             # index of reid_every in the kernel's parameter vector
 OUTLIER_MM = 3.0        # a neighbour this far (+ 2 × rms) off the rigid fit is left out of it
+SWAP_CAP = 3.0          # a link's error counts at most this many allowances in the swap check,
+SWAP_MIN_BROKEN = 2     # which swaps a pair breaking at least this many links as placed (none swapped),
+# or a pair whose summed link error (in allowances) of at least SWAP_MIN_ERR falls below
+# SWAP_RATIO of it swapped (measured 0.5 / 1.0: guitar_benddual 97.5 → 97.4 %)
+SWAP_RATIO = 0.35
+# … and hands a re-acquired marker's point to an unplaced neighbour lost at most
+# HANDOFF_FRAMES ago whose link error there is below SWAP_RATIO of the marker's (measured
+# with no limit: cmu_85 +1.6 pp but qualisys 47.6 → 47.2 %: long-lost markers' links)
+HANDOFF_FRAMES = 30
+SWAP_MIN_ERR = 1.5
 
 
 @dataclass
@@ -65,6 +83,29 @@ class NTrackParams:
     lost_frames: int = 10
     reid_every: int = 30         # frames between re-identifications …
     reid_max: int = 1920         # … doubling up to this while they find nobody lost
+    # re-identification from left-over points (step 4): a marker still unplaced takes a
+    # point no marker has taken for `free_age` frames running (a ghost lasts a few
+    # frames; a marker's point left over after a long occlusion stays), wherever its
+    # prediction is (a template from another pose: a marker unseen since the reference,
+    # or hidden while the body turned), when that point is the only one keeping at least
+    # `free_links` of its model links to the neighbours placed (length ± free_tol ×
+    # tolerance + free_rel × length + free_slack_mm) and breaking none, and the marker
+    # the only one it fits (0: off). Measured with a 150 mm radius around the prediction
+    # instead: worse (cmu_135 85 → 80 %, codamotion 92 → 82 %: a foot's markers took each
+    # other's points)
+    free_links: int = 3
+    free_age: int = 8
+    free_tol: float = 3.0
+    free_rel: float = 0.15
+    free_slack_mm: float = 10.0
+    # step 4b (swap_check): a re-acquired marker swaps points with a placed neighbour
+    # when the pair fits the model's links clearly better swapped (links judged as in
+    # step 4: free_tol, free_rel, free_slack_mm). Measured, not kept: questioning every
+    # marker, not only re-acquired ones (cmu_85 95 → 92 %), or any swap that breaks
+    # fewer links (cmu_85 → 86 %: a head's left and right markers swapped); handing the
+    # point to any unplaced neighbour that breaks none of its links (guitar_pick1
+    # 98.9 → 96.6 %)
+    swap_check: bool = True
 
 
 @nb.njit(cache=True)
@@ -203,20 +244,194 @@ def _solve(rows, nr, pred, rad, pts_f, npts_f, free, sol_p):
         free[sc[i]] = False
 
 
+@nb.njit(cache=True)
+def _commit(rows, nr, sol, pts_f, cur, cur_ok):
+    """Markers rows[:nr] given a point (sol[m] ≥ 0) are placed there."""
+    for a in range(nr):
+        m = rows[a]
+        if sol[m] >= 0:
+            cur_ok[m] = True
+            for i in range(3):
+                cur[m, i] = pts_f[sol[m], i]
+
+
+@nb.njit(cache=True)
+def free_ages(pts_f, n, free, pts_p, n_p, age_p, radius, age):
+    """age[p] for this frame's points: frames running that point p has been free (no
+    marker took it), following each free point to the nearest point of the previous
+    frame within `radius`; -1 for a taken point. age_p: the previous frame's ages."""
+    r2 = radius * radius
+    for p in range(n):
+        if not free[p]:
+            age[p] = -1
+            continue
+        best = r2
+        q_best = -1
+        for q in range(n_p):
+            d2 = 0.0
+            for i in range(3):
+                d2 += (pts_f[p, i] - pts_p[q, i]) ** 2
+            if d2 <= best:
+                best = d2
+                q_best = q
+        age[p] = age_p[q_best] + 1 if q_best >= 0 and age_p[q_best] >= 0 else 0
+
+
+@nb.njit(cache=True)
+def _links_hold(m, p, pts_f, nbr, nb_len, nb_tol, cur, cur_ok, tol, rel, slack):
+    """(links of marker m to placed neighbours that point p keeps, links it breaks)."""
+    good = 0
+    bad = 0
+    for k in range(nbr.shape[1]):
+        o = nbr[m, k]
+        if o < 0 or not cur_ok[o] or nb_len[m, k] <= 0:
+            continue
+        d2 = 0.0
+        for i in range(3):
+            d2 += (pts_f[p, i] - cur[o, i]) ** 2
+        if abs(np.sqrt(d2) - nb_len[m, k]) <= tol * nb_tol[m, k] + rel * nb_len[m, k] + slack:
+            good += 1
+        else:
+            bad += 1
+    return good, bad
+
+
+@nb.njit(cache=True)
+def _link_fit(m, x, skip, nbr, nb_len, nb_tol, cur, cur_ok, tol, rel, slack):
+    """(links kept, links broken, summed error in units of the allowance, capped at
+    SWAP_CAP each) of marker m placed at x against its placed neighbours but `skip`."""
+    good = 0
+    bad = 0
+    err = 0.0
+    for k in range(nbr.shape[1]):
+        o = nbr[m, k]
+        if o < 0 or o == skip or not cur_ok[o] or nb_len[m, k] <= 0:
+            continue
+        d2 = 0.0
+        for i in range(3):
+            d2 += (x[i] - cur[o, i]) ** 2
+        lim = tol * nb_tol[m, k] + rel * nb_len[m, k] + slack
+        e = abs(np.sqrt(d2) - nb_len[m, k]) / lim
+        if e <= 1.0:
+            good += 1
+        else:
+            bad += 1
+        err += min(e, SWAP_CAP)
+    return good, bad, err
+
+
+@nb.njit(cache=True)
+def swap_check(cur, cur_ok, fresh, sol, last_f, f, nbr, nb_len, nb_tol, tol, rel, slack):
+    """Step 4b: a marker re-acquired this frame (`fresh`) swaps points with a placed
+    neighbour when the pair fits the model's links better swapped — breaking none of
+    them where the pair as placed breaks at least two, or, breaking no more and keeping
+    as many, with at most SWAP_RATIO of the pair's summed link error (links judged as in
+    `_link_fit`; the loose allowance alone rarely sees a swap of markers 60 mm apart).
+    It hands the point to an unplaced neighbour lost at most HANDOFF_FRAMES ago whose
+    link error there is below SWAP_RATIO of the marker's (breaking no more, keeping as
+    many, at least two). This is two markers of a hand lost together in a fast move and
+    re-found each on the other's point, or a head marker on its partner's. Only
+    re-acquired markers are questioned: a marker followed by its motion keeps its point."""
+    M = cur.shape[0]
+    x = np.zeros(3)
+    for m in range(M):
+        if not cur_ok[m] or not fresh[m]:
+            continue
+        for k in range(nbr.shape[1]):
+            o = nbr[m, k]
+            if o < 0:
+                continue
+            if not cur_ok[o]:
+                if f - last_f[o] <= HANDOFF_FRAMES:
+                    g0, b0, e0 = _link_fit(m, cur[m], o, nbr, nb_len, nb_tol, cur, cur_ok, tol, rel, slack)
+                    g1, b1, e1 = _link_fit(o, cur[m], m, nbr, nb_len, nb_tol, cur, cur_ok, tol, rel, slack)
+                    if b1 <= b0 and g1 >= g0 and g1 >= 2 and e0 >= SWAP_MIN_ERR and e1 < SWAP_RATIO * e0:
+                        for i in range(3):
+                            cur[o, i] = cur[m, i]
+                        cur_ok[o] = True
+                        cur_ok[m] = False
+                        sol[o] = sol[m]
+                        sol[m] = -1
+                        last_f[o] = min(last_f[o], f - 2)
+                        break
+                continue
+            gm, bm, em = _link_fit(m, cur[m], o, nbr, nb_len, nb_tol, cur, cur_ok, tol, rel, slack)
+            go, bo, eo = _link_fit(o, cur[o], m, nbr, nb_len, nb_tol, cur, cur_ok, tol, rel, slack)
+            gm2, bm2, em2 = _link_fit(m, cur[o], o, nbr, nb_len, nb_tol, cur, cur_ok, tol, rel, slack)
+            go2, bo2, eo2 = _link_fit(o, cur[m], m, nbr, nb_len, nb_tol, cur, cur_ok, tol, rel, slack)
+            strict = bm2 + bo2 == 0 and bm + bo >= SWAP_MIN_BROKEN and em2 + eo2 < em + eo and gm2 + go2 >= gm + go
+            ratio = (bm2 + bo2 <= bm + bo and gm2 + go2 >= gm + go and em + eo >= SWAP_MIN_ERR
+                     and em2 + eo2 < SWAP_RATIO * (em + eo))
+            if strict or ratio:
+                for i in range(3):
+                    x[i] = cur[m, i]
+                    cur[m, i] = cur[o, i]
+                    cur[o, i] = x[i]
+                sm = sol[m]
+                sol[m] = sol[o]
+                sol[o] = sm
+                # (their motion restarts here: last frame's velocity was from each
+                # other's points)
+                last_f[m] = min(last_f[m], f - 2)
+                last_f[o] = min(last_f[o], f - 2)
+                break
+
+
+@nb.njit(cache=True)
+def take_left_over(rows, nr, pts_f, n, free, age, min_age, nbr, nb_len, nb_tol, cur, cur_ok, tol, rel, slack,
+                   min_links, sol):
+    """Markers rows[:nr] take free points at least `min_age` frames old: a pair is taken
+    when the point keeps the marker's links (`_links_hold`: ≥ min_links kept, none
+    broken), no other such point fits the marker and no other marker fits the point.
+    Writes sol[m] (point or -1) and marks taken points not free."""
+    fits = np.zeros((nr, n), dtype=np.bool_)
+    for a in range(nr):
+        m = rows[a]
+        sol[m] = -1
+        for p in range(n):
+            if free[p] and age[p] >= min_age:
+                good, bad = _links_hold(m, p, pts_f, nbr, nb_len, nb_tol, cur, cur_ok, tol, rel, slack)
+                fits[a, p] = bad == 0 and good >= min_links
+    for a in range(nr):
+        p_only = -1
+        count = 0
+        for p in range(n):
+            if fits[a, p]:
+                p_only = p
+                count += 1
+        if count != 1:
+            continue
+        others = 0
+        for b in range(nr):
+            if fits[b, p_only]:
+                others += 1
+        if others == 1:
+            sol[rows[a]] = p_only
+    for a in range(nr):
+        if sol[rows[a]] >= 0:
+            free[sol[rows[a]]] = False
+
+
 @nb.njit(cache=True, nogil=True)
-def run(f_a, f_b, pts, npts, out_slot, nbr, nb_len, nb_tol, x_last, vel, last_f, tmpl_self, tmpl_nb, tmpl_ok, prm, reid_last):
-    """Track frames f_a..f_b-1 (state arrays updated in place). Returns the frame to
+def run(f_a, f_b, pts, npts, out_slot, nbr, nb_len, nb_tol, x_last, vel, last_f, tmpl_self, tmpl_nb, tmpl_ok, prm, reid_last,
+        age_p):
+    """Track frames f_a..f_b-1 (state arrays updated in place; age_p: the free ages
+    of the previous frame's points, `free_ages`). Returns the frame to
     re-identify (the caller then calls again from it), or f_b when done."""
     M = x_last.shape[0]
     K = nbr.shape[1]
     gate, gspeed, check, nbg, nbgrow, nbmax, cgrow, cmax, lshare, lframes, reid_every, smooth = (
         prm[0], prm[1], prm[2], prm[3], prm[4], prm[5], prm[6], prm[7], prm[8], prm[9], prm[10], prm[11])
     hard, tscale, tslack = prm[12], prm[13], prm[14]
+    flinks, fage, ftol, frel, fslack = prm[15], prm[16], prm[17], prm[18], prm[19]
+    swap_on = prm[20]
     S = pts.shape[1]
+    age = np.zeros(S, dtype=np.int64)
     pred = np.zeros((M, 3))
     rad = np.zeros(M)
     cur = np.zeros((M, 3))
     cur_ok = np.zeros(M, dtype=np.bool_)
+    fresh = np.zeros(M, dtype=np.bool_)
     sol = np.full(M, -1, dtype=np.int64)
     rows = np.zeros(M, dtype=np.int64)
     free = np.zeros(S, dtype=np.bool_)
@@ -250,12 +465,7 @@ def run(f_a, f_b, pts, npts, out_slot, nbr, nb_len, nb_tol, x_last, vel, last_f,
                 rows[nr] = m
                 nr += 1
         _solve(rows, nr, pred, rad, pts_f, n, free, sol)
-        for a in range(nr):
-            m = rows[a]
-            if sol[m] >= 0:
-                cur_ok[m] = True
-                for i in range(3):
-                    cur[m, i] = pts_f[sol[m], i]
+        _commit(rows, nr, sol, pts_f, cur, cur_ok)
         # 2. rigidity check against the neighbours placed
         for a in range(nr):
             m = rows[a]
@@ -278,6 +488,8 @@ def run(f_a, f_b, pts, npts, out_slot, nbr, nb_len, nb_tol, x_last, vel, last_f,
                 free[sol[m]] = True
                 sol[m] = -1
         # 3. re-acquisition from the neighbours (or coasting)
+        for m in range(M):
+            fresh[m] = not cur_ok[m]
         nr = 0
         for m in range(M):
             if cur_ok[m]:
@@ -299,13 +511,25 @@ def run(f_a, f_b, pts, npts, out_slot, nbr, nb_len, nb_tol, x_last, vel, last_f,
             rows[nr] = m
             nr += 1
         _solve(rows, nr, pred, rad, pts_f, n, free, sol)
-        for a in range(nr):
-            m = rows[a]
-            if sol[m] >= 0:
-                cur_ok[m] = True
-                for i in range(3):
-                    cur[m, i] = pts_f[sol[m], i]
-        # 4. state and templates
+        _commit(rows, nr, sol, pts_f, cur, cur_ok)
+        # 4. re-identification of the markers still unplaced from long-free points
+        free_ages(pts_f, n, free, pts[f - 1] if f > 0 else pts_f, npts[f - 1] if f > 0 else 0, age_p, gate, age)
+        if flinks > 0:
+            nw = 0
+            for a in range(nr):
+                if sol[rows[a]] < 0:
+                    rows[nw] = rows[a]
+                    nw += 1
+            if nw > 0:
+                take_left_over(rows, nw, pts_f, n, free, age, fage, nbr, nb_len, nb_tol, cur, cur_ok, ftol, frel,
+                               fslack, flinks, sol)
+                _commit(rows, nw, sol, pts_f, cur, cur_ok)
+        # 4b. a re-acquired marker on a neighbour's point swaps with it (swap_check)
+        if swap_on > 0:
+            swap_check(cur, cur_ok, fresh, sol, last_f, f, nbr, nb_len, nb_tol, ftol, frel, fslack)
+        for p in range(S):
+            age_p[p] = age[p] if p < n and free[p] else -1
+        # 5. state and templates
         for m in range(M):
             if not cur_ok[m]:
                 continue
@@ -366,7 +590,10 @@ class NeighbourTracker:
         p = self.p
         self.prm = np.array([p.gate_mm, p.gate_speed, p.check_mm, p.nb_gate_mm, p.nb_grow_mm, p.nb_max_mm,
                              p.coast_grow_mm, p.coast_max_mm, p.lost_share, p.lost_frames, p.reid_every,
-                             p.smooth_mm, p.hard_mm, p.template_tol, p.template_slack_mm], float)
+                             p.smooth_mm, p.hard_mm, p.template_tol, p.template_slack_mm,
+                             p.free_links, p.free_age, p.free_tol, p.free_rel, p.free_slack_mm,
+                             float(p.swap_check)], float)
+        self.age_p = np.full(pts.shape[1], -1, dtype=np.int64)
         self.reid_last = np.array([-10 ** 9], dtype=np.int64)
 
     def seed(self, f: int, slots: np.ndarray, only_lost: bool = False) -> int:
@@ -387,7 +614,7 @@ class NeighbourTracker:
         f = f_a
         while f < f_b:
             f = run(f, f_b, self.pts, self.npts, self.slot, self.nbr, self.nb_len, self.nb_tol, self.x_last, self.vel, self.last_f,
-                    self.tmpl_self, self.tmpl_nb, self.tmpl_ok, self.prm, self.reid_last)
+                    self.tmpl_self, self.tmpl_nb, self.tmpl_ok, self.prm, self.reid_last, self.age_p)
             if f < f_b and reidentify is not None:
                 s = reidentify(f)
                 n = self.seed(f, s, only_lost=True) if s is not None else 0
