@@ -22,7 +22,8 @@ import numpy as np
 
 from .costs import (BIG, RULES, TRIPLE_RULES, CostModel, chord_costs, note_costs, pair_costs,
                     triple_costs)
-from .learned import MOVE_LEAP, TRI_SHAPE, LearnedModel, cell_index, move_class, tri_index
+from .learned import (MOVE_LEAP, TRI_SHAPE, LearnedModel, cell_index, chord_index, move_class,
+                      tri_index)
 from .measured import MeasuredTable
 from .problem import STATES, HandEvent, HandProblem, chord_table
 
@@ -158,6 +159,8 @@ class HandTerms:
     hand: int
     cells: np.ndarray | None = None  # learned-table cell of every flat entry (`learned.cell_index`)
     tri_cells: list[np.ndarray | None] | None = None  # per event: three-note cells (`learned.tri_index`)
+    chord_cells: list[np.ndarray | None] | None = None  # per event: (S, k-1) within-chord
+    # cells of its neighbouring keys (`learned.chord_index`), None for a single note
 
 
 def hand_terms(hp: HandProblem, model: CostModel, table: MeasuredTable | None = None,
@@ -194,7 +197,22 @@ def hand_terms(hp: HandProblem, model: CostModel, table: MeasuredTable | None = 
     cells = (cell_index(flat["fa"], flat["fb"], flat["sb"] - flat["sa"], flat["ba"], flat["bb"])
              if len(total) else np.zeros(0, int))  # semitones in the mirrored frame
     return HandTerms(list(states), list(unary), flat, total, order, sizes, tri, hp.hand, cells,
-                     triple_cells(hp, states))
+                     triple_cells(hp, states), chord_cells(hp, states))
+
+
+def chord_cells(hp: HandProblem, states: list[np.ndarray]) -> list[np.ndarray | None]:
+    """Per event of k ≥ 2 keys: the within-chord cell (`learned.chord_index`) of each
+    state's k − 1 neighbouring key pairs, (S, k − 1); None for a single note."""
+    out: list[np.ndarray | None] = []
+    for e, st in zip(hp.events, states):
+        if st.shape[1] < 2:
+            out.append(None)
+            continue
+        iv = np.diff(e.semi)  # ascending in the mirrored frame
+        out.append(chord_index(st[:, :-1], st[:, 1:], np.broadcast_to(iv, (len(st), len(iv))),
+                               np.broadcast_to(e.black[:-1], (len(st), len(iv))),
+                               np.broadcast_to(e.black[1:], (len(st), len(iv)))))
+    return out
 
 
 _TRI_FULL = tri_index(*(np.indices((5, 5, 5)) + 1), -MOVE_LEAP, -MOVE_LEAP)  # both moves class 0
@@ -231,7 +249,9 @@ def solve_terms(terms: HandTerms, learned: LearnedModel | None = None) -> HandSo
     states, unary, total, tri = terms.states, terms.unary, terms.total, terms.tri
     if learned is not None:
         w = learned.weights.ergonomic
-        unary = [_scaled(u, w) for u in unary]
+        ch = learned.chord.ravel()
+        unary = [_scaled(u, w) + (0.0 if c is None else ch[c].sum(-1))
+                 for u, c in zip(unary, terms.chord_cells or [None] * len(unary))]
         t3 = learned.tri.ravel()
         tri = [None if c is None else (0.0 if g is None else w * g) + t3[c]
                for g, c in zip(tri, terms.tri_cells)]

@@ -19,8 +19,10 @@ what the corpus never shows is costed as the ergonomic model would. The DP adds
 on every transition (chord transitions: the mean over the note pairs, as the default
 model does), and `ergonomic` × the ergonomic per-note, within-chord and three-note costs,
 plus a learned cost of every three single notes in a row (fingers × the two moves, each
-a leap, step or repeat, `MOVES`). The counts give the table a start; the averaged
-structured perceptron (`training.refine`) then corrects both tables where the exact
+a leap, step or repeat, `MOVES`) and of every two neighbouring keys of a chord (their
+fingers × interval × colours, `CHORD_SHAPE`: how a chord is held, which the pair table
+does not see). The counts give the table a start; the averaged
+structured perceptron (`training.refine`) then corrects the tables where the exact
 Viterbi still disagrees with the editions. The ergonomic term carries the tempo and
 loudness dependence of the paper and every impossible transition stays impossible
 (`costs.BIG`): the hard rules are untouched.
@@ -47,6 +49,11 @@ TABLE_KIND = "learned finger-pair Markov model"
 MOVES = ("leap_down", "down", "repeat", "up", "leap_up")
 MOVE_LEAP = 5
 TRI_SHAPE = (5, 5, 5, len(MOVES), len(MOVES))
+# within a chord: each two neighbouring keys (ascending in the mirrored frame) as their
+# fingers × the interval between them (semitones, 0..MAX_CHORD_INTERVAL, wider shares the
+# end bin) × their colours
+MAX_CHORD_INTERVAL = 16
+CHORD_SHAPE = (5, 5, MAX_CHORD_INTERVAL + 1, len(COLOURS))
 BUILTIN_PATH = Path(__file__).resolve().parent / "learned_table.toml"
 
 
@@ -87,6 +94,15 @@ def tri_index(f1, f2, f3, move_12, move_23) -> np.ndarray:
                                  move_class(move_23)), TRI_SHAPE)
 
 
+def chord_index(f_low, f_high, interval, black_low, black_high) -> np.ndarray:
+    """Flat index into the within-chord table (`CHORD_SHAPE`) of neighbouring keys of a
+    chord: fingers 1..5 (lower, higher in the mirrored frame), their interval in
+    semitones and their colours."""
+    return np.ravel_multi_index((np.asarray(f_low, int) - 1, np.asarray(f_high, int) - 1,
+                                 np.clip(np.asarray(interval, int), 0, MAX_CHORD_INTERVAL),
+                                 colour_index(black_low, black_high)), CHORD_SHAPE)
+
+
 def cell_index(fa, fb, interval, black_a, black_b) -> np.ndarray:
     """Flat index into a (5, 5, N_BINS, 4) table of each transition (fingers 1..5,
     semitones in the mirrored frame, key colours): what the DP and the training share."""
@@ -99,13 +115,16 @@ def cell_index(fa, fb, interval, black_a, black_b) -> np.ndarray:
 class LearnedModel:
     """`cost[fa-1, fb-1, interval_bin, colour]`: the cost of a transition (−log P(fb | fa,
     interval, colours), refined); `tri[f1-1, f2-1, f3-1, move, move]`: the cost of three
-    single notes in a row (zero unless refined, `training.refine`)."""
+    single notes in a row (zero unless refined, `training.refine`); `chord[f_low-1,
+    f_high-1, interval, colours]`: the cost of two neighbouring keys of a chord held by
+    those fingers (zero unless refined)."""
 
     cost: np.ndarray
     tri: np.ndarray = field(default_factory=lambda: np.zeros(TRI_SHAPE))
     weights: LearnedWeights = field(default_factory=LearnedWeights)
     pairs: int = 0            # finger pairs counted in training
     source: str = ""
+    chord: np.ndarray = field(default_factory=lambda: np.zeros(CHORD_SHAPE))
 
     def lookup(self, fa, fb, interval, black_a, black_b) -> np.ndarray:
         """Learned cost of arrays of transitions (fingers 1..5, mirrored semitones)."""
@@ -141,6 +160,10 @@ def write_table(path: str | Path, model: LearnedModel, credits: list[str] | None
         lines += ["", "[[triple]]", f"fingers = [{f1 + 1}, {f2 + 1}, {f3 + 1}]",
                   f'moves = ["{MOVES[m1]}", "{MOVES[m2]}"]',
                   f"cost = {float(model.tri[idx])!r}"]
+    for idx in np.ndindex(*CHORD_SHAPE):
+        fl, fh, iv, ci = idx
+        lines += ["", "[[chord]]", f"fingers = [{fl + 1}, {fh + 1}]", f"interval = {iv}",
+                  f'keys = "{COLOURS[ci]}"', f"cost = {float(model.chord[idx])!r}"]
     Path(path).write_text("\n".join(lines) + "\n", encoding="utf-8")
 
 
@@ -192,7 +215,7 @@ def table_from_toml(path: str | Path, data: dict | None = None) -> LearnedModel:
         raise InputError(path, f"{missing} of {cost.size} finger pair × interval × keys "
                                f"rows are missing")
     return LearnedModel(cost, _triples(path, data.get("triple")), weights,
-                        int(head.get("pairs", 0)), str(path))
+                        int(head.get("pairs", 0)), str(path), _chords(path, data.get("chord")))
 
 
 def _triples(path: Path, rows) -> np.ndarray:
@@ -220,6 +243,34 @@ def _triples(path: Path, rows) -> np.ndarray:
     if missing:
         raise InputError(path, f"{missing} of {tri.size} three-note rows are missing")
     return tri
+
+
+def _chords(path: Path, rows) -> np.ndarray:
+    """The within-chord table of a learned table file: absent = zeros (a table written
+    before it existed), otherwise complete."""
+    if rows is None:
+        return np.zeros(CHORD_SHAPE)
+    if not isinstance(rows, list):
+        raise InputError(path, "[[chord]] must be a list of rows")
+    table = np.full(CHORD_SHAPE, np.nan)
+    for i, r in enumerate(rows, start=1):
+        try:
+            fl, fh = (int(v) for v in r["fingers"])
+            iv, ci, c = int(r["interval"]), COLOURS.index(str(r["keys"])), float(r["cost"])
+        except (KeyError, ValueError, TypeError):
+            raise InputError(path, f"chord row {i}: needs fingers [lower, higher], interval, "
+                                   f"keys (ww/wb/bw/bb) and cost") from None
+        if not (1 <= fl <= 5 and 1 <= fh <= 5):
+            raise InputError(path, f"chord row {i}: fingers must be 1..5")
+        if not 0 <= iv <= MAX_CHORD_INTERVAL:
+            raise InputError(path, f"chord row {i}: interval {iv} beyond 0..{MAX_CHORD_INTERVAL}")
+        if not np.isfinite(c) or c < 0:
+            raise InputError(path, f"chord row {i}: cost must be a non-negative number")
+        table[fl - 1, fh - 1, iv, ci] = c
+    missing = int(np.isnan(table).sum())
+    if missing:
+        raise InputError(path, f"{missing} of {table.size} chord rows are missing")
+    return table
 
 
 _BUILTIN: LearnedModel | None = None

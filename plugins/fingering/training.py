@@ -17,8 +17,8 @@ import numpy as np
 from workbench.model import Score
 
 from .costs import BIG, CostModel, key_black, key_x_mm, note_costs, pair_costs
-from .learned import (MAX_INTERVAL, N_BINS, TRI_SHAPE, LearnedModel, LearnedWeights, colour_index,
-                      interval_bin)
+from .learned import (CHORD_SHAPE, MAX_INTERVAL, N_BINS, TRI_SHAPE, LearnedModel, LearnedWeights,
+                      colour_index, interval_bin)
 from .problem import prepare_problem
 
 if TYPE_CHECKING:
@@ -28,6 +28,7 @@ PRIOR_DT_S = 0.25      # the prior's condition: eighths at 120 bpm, mezzo-forte
 PRIOR_LOUD = 0.5
 PRIOR_OCTAVE = range(60, 72)  # key a of the representative pairs: C4..B4
 N_PAIR = 5 * 5 * N_BINS * 4  # cells of the pair table
+N_TRI = int(np.prod(TRI_SHAPE))  # cells of the three-note table
 REFINE_MIN_SHARE = 0.8  # scores at least this fingered refine the table
 MIN_P = 1e-9           # floor of a probability (a cost of at most ~20.7)
 
@@ -129,7 +130,8 @@ def train_from(counts: np.ndarray, examples: list, weights: LearnedWeights,
 
 def path_cells(terms: HandTerms, choice: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The learned cells a path of states uses and their weights, as indices into the
-    pair table followed by the three-note table (`N_PAIR` + `tri_index`). A chord
+    pair table followed by the three-note table (`N_PAIR` + `tri_index`) and the
+    within-chord table (`N_PAIR` + `N_TRI` + `chord_index`). A chord
     transition costs the mean over its note pairs, so each pair weighs 1/pairs; the
     learned part of the path's cost is Σ weight × table[cell]."""
     cells, wts = [], []
@@ -144,6 +146,12 @@ def path_cells(terms: HandTerms, choice: np.ndarray) -> tuple[np.ndarray, np.nda
           for i, c in enumerate(terms.tri_cells or []) if c is not None]
     cells.append(np.array(t3, dtype=int))
     wts.append(np.ones(len(t3)))
+    ch = [N_PAIR + N_TRI + c[choice[i]] for i, c in enumerate(terms.chord_cells or [])
+          if c is not None]
+    if ch:
+        ch = np.concatenate(ch)
+        cells.append(ch)
+        wts.append(np.ones(len(ch)))
     return np.concatenate(cells).astype(int), np.concatenate(wts)
 
 
@@ -154,27 +162,31 @@ def refine(start: LearnedModel, examples: list[tuple[HandTerms, HandTerms]],
     Each example is one hand of a fingered score twice: its free problem and the same
     problem with the written fingers as pins. Per example the exact Viterbi is run on
     both under the current tables; where the free path differs from the pinned one, the
-    cells the pinned path uses (finger pairs and three-note figures) get cheaper and
+    cells the pinned path uses (finger pairs, three-note figures, neighbouring keys of
+    chords) get cheaper and
     those the free path uses dearer, by `rate`. Unfingered notes are left to the model
     in both (they cancel where the paths agree). Each pass takes the examples in a fixed
     shuffled order. The result is the average of the tables
     over every step (the usual remedy for the perceptron's noise), each shifted so its
-    least cost is 0: every path of a hand has the same number of transitions and of
-    three-note figures, and each transition's learned part is a mean, so the shift
+    least cost is 0: every path of a hand has the same number of transitions, of
+    three-note figures and of neighbouring chord keys, and each transition's learned part is a mean, so the shift
     changes no fingering."""
     from .dp import solve_terms  # dp imports learned; training is imported on demand
 
-    theta = np.concatenate([start.cost.ravel(), start.tri.ravel()])
+    theta = np.concatenate([start.cost.ravel(), start.tri.ravel(), start.chord.ravel()])
     size = theta.size
     acc = np.zeros(size)
     steps = 0
-    split = lambda v: (v[:N_PAIR].reshape(start.cost.shape), v[N_PAIR:].reshape(TRI_SHAPE))
+    split = lambda v: (v[:N_PAIR].reshape(start.cost.shape),
+                       v[N_PAIR:N_PAIR + N_TRI].reshape(TRI_SHAPE),
+                       v[N_PAIR + N_TRI:].reshape(CHORD_SHAPE))
     for epoch in range(int(epochs)):
         # a fixed shuffle per pass: no collection comes all at once, and a given list of
         # examples always trains the same table
         for j in np.random.default_rng(epoch).permutation(len(examples)):
             free, pinned = examples[j]
-            m = LearnedModel(*split(theta), start.weights)
+            pair, tri, chord = split(theta)
+            m = LearnedModel(pair, tri, start.weights, chord=chord)
             got = solve_terms(free, m).choice
             want = solve_terms(pinned, m).choice
             g = (np.bincount(*path_cells(pinned, want), minlength=size)
@@ -183,9 +195,9 @@ def refine(start: LearnedModel, examples: list[tuple[HandTerms, HandTerms]],
                 theta = theta - rate * g
             acc += theta
             steps += 1
-    pair, tri = split(acc / steps if steps else theta)
+    pair, tri, chord = split(acc / steps if steps else theta)
     return LearnedModel(pair - pair.min(), tri - tri.min(), start.weights, start.pairs,
-                        start.source)
+                        start.source, chord - chord.min())
 def examples_of(score: Score, model: CostModel | None = None) -> list[tuple[HandTerms, HandTerms]]:
     """(free, pinned) hand problems of one fingered score, for `refine`."""
     from .dp import hand_terms
