@@ -221,16 +221,22 @@ _N_MOVES = TRI_SHAPE[-1]
 
 def triple_cells(hp: HandProblem, states: list[np.ndarray]) -> list[np.ndarray | None]:
     """Per event i with single notes at i-1, i, i+1: the learned three-note table's cell
-    of every (S_{i-1}, S_i, S_{i+1}) (`learned.tri_index`); None elsewhere."""
+    of every (S_{i-1}, S_i, S_{i+1}) (`learned.tri_index`); None elsewhere. The moves of
+    all the hand's figures are classed in one call (the solve's speed)."""
     n = len(hp.events)
     out: list[np.ndarray | None] = [None] * n
-    ev = hp.events
-    for i in range(1, n - 1):
+    if n < 3:
+        return out
+    single = np.array([st.shape[1] == 1 for st in states], dtype=bool)
+    mids = np.flatnonzero(single[:-2] & single[1:-1] & single[2:]) + 1
+    if not len(mids):
+        return out
+    semi = np.array([e.semi[0] if s else 0 for e, s in zip(hp.events, single)])
+    moves = move_class(np.diff(semi))  # moves[i]: from event i to i + 1
+    offset = moves[mids - 1] * _N_MOVES + moves[mids]  # the moves are the last two axes
+    for i, off in zip(mids.tolist(), offset.tolist()):
+        full = _TRI_FULL + off
         sa, sb, sc = states[i - 1], states[i], states[i + 1]
-        if sa.shape[1] != 1 or sb.shape[1] != 1 or sc.shape[1] != 1:
-            continue
-        m1, m2 = move_class([ev[i].semi[0] - ev[i - 1].semi[0], ev[i + 1].semi[0] - ev[i].semi[0]])
-        full = _TRI_FULL + (int(m1) * _N_MOVES + int(m2))  # the moves are the last two axes
         if len(sa) == 5 and len(sb) == 5 and len(sc) == 5:
             out[i] = full
         else:
@@ -278,8 +284,11 @@ def chosen_ergonomic(terms: HandTerms, choice: np.ndarray) -> np.ndarray:
     start = 0
     for i, n in zip(terms.order, terms.sizes):
         na, nb = len(terms.states[i]), len(terms.states[i + 1])
-        m = terms.total[start:start + n].reshape(na, nb, -1)[choice[i], choice[i + 1]]
-        out[i] = BIG if m.max() >= BIG else m.mean()
+        if n == na * nb:  # single notes: one entry per pair of states
+            out[i] = terms.total[start + choice[i] * nb + choice[i + 1]]
+        else:
+            m = terms.total[start:start + n].reshape(na, nb, -1)[choice[i], choice[i + 1]]
+            out[i] = BIG if m.max() >= BIG else m.mean()
         start += n
     for i, g in enumerate(terms.tri):  # three-note rules count with transition i, as the
         if g is not None and i < len(out):  # solver's report does
