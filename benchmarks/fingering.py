@@ -42,6 +42,7 @@ DATA = HERE / "data" / "fingering"
 ROOT = HERE.parent
 BIN = Path(sys.executable).parent
 Q_S = 0.6  # seconds per quarter note of the reference files (fingering_refs.TEMPO = 100)
+SOLVE_CPU_S = 0.05  # issue 21: the median solve of ~500 notes (CPU: the machine is shared)
 
 
 def manifest() -> dict:
@@ -237,11 +238,17 @@ def speed(tmp: Path, read_score, FingeringSolver, skip_pp: bool) -> None:
         src = DATA / f"{name}.musicxml"
         score = read_score(src)
         solver = FingeringSolver(score, learned=builtin_model())
-        ts = [solver.solve().solve_s for _ in range(9)]
+        ts, cpu = [], []
+        for _ in range(9):
+            c0 = time.process_time()
+            ts.append(solver.solve().solve_s)
+            cpu.append(time.process_time() - c0)
         rows.append((src, len(score.notes), ts))
         print(f"\nspeed: {src.name}, {len(score.notes)} notes: median solve "
               f"{1000 * statistics.median(ts):.1f} ms (min {1000 * min(ts):.1f}, "
-              f"max {1000 * max(ts):.1f})", end="")
+              f"max {1000 * max(ts):.1f}); CPU median {1000 * statistics.median(cpu):.1f} ms"
+              + (f" (≤ 50 for ~500 notes: {statistics.median(cpu) <= SOLVE_CPU_S})"
+                 if abs(len(score.notes) - 500) <= 100 else ""), end="")
     print()
     src = rows[0][0]
     t0 = time.perf_counter()

@@ -8,9 +8,13 @@ always share a fold. The pieces are dealt round-robin (sorted by source) into `F
 folds; for each fold the model is trained on the other folds' dense and sparse files and
 tested on the fold's dense excerpts. The one mixing weight searched (the ergonomic
 weight, `GRID_ERGONOMIC`) is chosen *inside* the training folds: trained on three of them,
-scored on the fourth (the next fold), so nothing of the test fold picks it. The issue also
-asks for the stricter split by collection (a composer's works, Clementi's Op. 42 being
-73% of the set): printed after, with the shipped weights. The shipped model (trained on
+scored on the fourth (the next fold), so nothing of the test fold picks it. The stricter
+split by collection (a composer's works, Clementi's Op. 42 being 73% of the set) is run
+the same way: each large collection is a fold (`collection_folds`), the small ones share
+one, a test piece's whole collection is absent from its training and inner folds; it is
+printed per fold too. Each excerpt has one reference (one edition), so of the four
+measures of Nakamura et al. (2020) only M_gen applies here; the shipped references of
+`fingering.py` carry the others. The shipped model (trained on
 everything, with the weight most folds chose) is scored too, labelled in-sample: it is not
 a test figure.
 
@@ -45,6 +49,7 @@ Q_S = 0.5  # the set's nominal time: a quarter note = 0.5 s
 GRID = 12  # the MusicXML written for pianoplayer puts onsets on 1/12 of a quarter
 FOLDS = 5
 GRID_ERGONOMIC = (1.0, 2.0, 4.0)  # the inner cross-validation chooses among these
+OWN_FOLD_NOTES = 400  # a collection this large (fingered dense notes) is a fold of its own
 
 
 @dataclass
@@ -145,48 +150,68 @@ def folds_of(pieces: list[Piece]) -> dict[str, int]:
     return {s: i % FOLDS for i, s in enumerate(srcs)}
 
 
-def cross_validate(pieces: list[Piece]):
-    """Per dense piece, the learned model's fingering with its fold held out; the
-    ergonomic weight each fold chose inside its training folds."""
+def collection_folds(pieces: list[Piece]) -> dict[str, int]:
+    """Collection → fold for the split by collection: each collection of at least
+    `OWN_FOLD_NOTES` fingered dense notes is a fold of its own, the smaller ones share the
+    last fold (each is then tested with none of them trained on: stricter still)."""
+    size = Counter()
+    for p in pieces:
+        if p.dense:
+            size[p.collection] += int((p.ref != 0).sum())
+    big = sorted((c for c in size if size[c] >= OWN_FOLD_NOTES), key=lambda c: -size[c])
+    out = {c: i for i, c in enumerate(big)}
+    out.update({c: len(big) for c in size if c not in out})
+    return out
+
+
+def cross_validate(pieces: list[Piece], fold_of, n_folds: int, names: list[str] | None = None):
+    """Per dense piece, the learned model's fingering with its fold held out (`fold_of`:
+    piece → fold, −1 = always trained on); the ergonomic weight each fold chose inside
+    its training folds (trained on all but the next fold, scored on that one)."""
     from pianocg_plugins.fingering.learned import LearnedWeights
 
-    fold = folds_of(pieces)
-    f_of = lambda p: fold.get(p.source, -1)
     est, chosen = {}, {}
-    for k in range(FOLDS):
-        train = [p for p in pieces if f_of(p) != k]
-        inner = (k + 1) % FOLDS
-        fit_on = [p for p in train if f_of(p) != inner]
-        check = [p for p in train if f_of(p) == inner]
+    for k in range(n_folds):
+        train = [p for p in pieces if fold_of(p) != k]
+        inner = next(j for j in ((k + d) % n_folds for d in range(1, n_folds)) if j != k)
+        fit_on = [p for p in train if fold_of(p) != inner]
+        check = [p for p in train if fold_of(p) == inner]
         rates = {w: score_on(check, train_on(fit_on, replace(LearnedWeights(), ergonomic=w)))
                  for w in GRID_ERGONOMIC}
         best = max(GRID_ERGONOMIC, key=lambda w: (rates[w], -abs(w - 2.0)))
         chosen[k] = best
         model = train_on(train, replace(LearnedWeights(), ergonomic=best))
-        test = [p for p in pieces if p.dense and f_of(p) == k]
+        test = [p for p in pieces if p.dense and fold_of(p) == k]
         for p in test:
             est[p.name] = decode(p, model)
         a = sum(hits(est[p.name], p.ref)[0] for p in test)
         b = sum(hits(est[p.name], p.ref)[1] for p in test)
-        print(f"  fold {k}: {len(test):3d} dense excerpts, {b:5d} fingered notes; ergonomic "
+        h = sum(hits(decode(p), p.ref)[0] for p in test)
+        gen = 100 * np.mean([np.divide(*hits(est[p.name], p.ref)) for p in test])
+        label = f"fold {k}" + (f" ({names[k]})" if names else "")
+        print(f"  {label}: {len(test):3d} dense excerpts, {b:5d} fingered notes; ergonomic "
               f"weight chosen inside the training folds: {best:g} (inner: " +
               ", ".join(f"{w:g} → {100 * r:.2f}%" for w, r in rates.items()) +
-              f"); test {100 * a / max(b, 1):.2f}%", flush=True)
+              f"); test {100 * a / max(b, 1):.2f}% (hand-set {100 * h / max(b, 1):.2f}%; "
+              f"mean M_gen {gen:.2f}%)", flush=True)
     return est, chosen
 
 
-def by_collection(pieces: list[Piece]) -> dict[str, np.ndarray]:
-    """The stricter split: each collection tested with every other collection trained on
-    (the shipped weights; not chosen inside these folds)."""
-    from pianocg_plugins.fingering.learned import LearnedWeights
+def by_piece(pieces: list[Piece]):
+    """Cross-validation by piece (`folds_of`)."""
+    fold = folds_of(pieces)
+    return cross_validate(pieces, lambda p: fold.get(p.source, -1), FOLDS)
 
-    est = {}
-    for c in sorted({p.collection for p in pieces if p.dense}):
-        model = train_on([p for p in pieces if p.collection != c], LearnedWeights())
-        for p in pieces:
-            if p.dense and p.collection == c:
-                est[p.name] = decode(p, model)
-    return est
+
+def by_collection(pieces: list[Piece]):
+    """The stricter split: a test piece's whole collection (dense and sparse files) is
+    left out of its training folds and of the inner choice of the weight."""
+    fold = collection_folds(pieces)
+    n = max(fold.values()) + 1
+    names = [", ".join(sorted(c for c in fold if fold[c] == k)) for k in range(n)]
+    names = [x if len(x) <= 40 else f"{sum(fold[c] == k for c in fold)} small collections"
+             for k, x in enumerate(names)]
+    return cross_validate(pieces, lambda p: fold.get(p.collection, n), n, names)
 
 
 def pianoplayer_fingers(p: Piece, tmp: Path, cache: Path | None,
@@ -331,8 +356,12 @@ def main(argv=None) -> int:
           f"(read and costed in {time.perf_counter() - t0:.1f} s)")
     print(f"cross-validation by piece ({FOLDS} folds; a piece's excerpts and whole score in "
           f"one fold; weight chosen inside the training folds):")
-    est, chosen = cross_validate(pieces)
-    loco = {} if args.skip_collections else by_collection(pieces)
+    est, chosen = by_piece(pieces)
+    loco, chosen_c = {}, {}
+    if not args.skip_collections:
+        print("cross-validation by collection (a test piece's whole collection never in its "
+              "training folds, nor in the inner choice of the weight):")
+        loco, chosen_c = by_collection(pieces)
     hand = {p.name: decode(p) for p in dense}
     pp = {}
     if not args.skip_pianoplayer:
@@ -364,12 +393,14 @@ def main(argv=None) -> int:
                        ("outside Clementi", lambda c: not c.startswith("Clementi"))):
         total[label] = r = sum((rows[c] for c in rows if sel(c)), np.zeros(2 * len(progs), int))
         print(line(label, sum(sel(p.collection) for p in dense), r))
-    print("  (learned% = cross-validated by piece; by-coll% = trained without the whole "
-          "collection; pianoplayer on a MusicXML of the same notes)")
+    print("  (learned% = cross-validated by piece; by-coll% = cross-validated by collection, "
+          "trained without the whole collection; pianoplayer on a MusicXML of the same notes)")
     rate = lambda e, sel: [hits(e[p.name], p.ref) for p in dense if sel(p) and p.name in e]
     mean = lambda hs: 100 * np.mean([a / max(b, 1) for a, b in hs]) if hs else float("nan")
-    print(f"  mean per excerpt (M_gen, one reference each): hand-set "
-          f"{mean(rate(hand, lambda p: True)):.2f}%, learned {mean(rate(est, lambda p: True)):.2f}%"
+    print(f"  mean per excerpt (M_gen; one reference each, so M_high, M_soft, M_rec do not "
+          f"apply): hand-set {mean(rate(hand, lambda p: True)):.2f}%, learned "
+          f"{mean(rate(est, lambda p: True)):.2f}%"
+          + (f", by collection {mean(rate(loco, lambda p: True)):.2f}%" if loco else "")
           + (f", pianoplayer {mean(rate(pp, lambda p: True)):.2f}%" if pp else ""))
     pp_gain = None
     if pp:
@@ -377,9 +408,13 @@ def main(argv=None) -> int:
         sums = [np.sum([hits(e[p.name], p.ref) for p in on], axis=0) for e in (hand, est, pp)]
         (h0, n0), (h1, n1), (h2, n2) = sums
         pp_gain = pct(h1, n1) - pct(h2, n2)
-        print(f"  on the {len(on)} excerpts pianoplayer was scored on ({n0} fingered notes): "
-              f"hand-set {pct(h0, n0):.2f}%, learned {pct(h1, n1):.2f}%, pianoplayer "
-              f"{pct(h2, n2):.2f}% (learned {pp_gain:+.2f} points)")
+        line = (f"  on the {len(on)} excerpts pianoplayer was scored on ({n0} fingered notes): "
+                f"hand-set {pct(h0, n0):.2f}%, learned {pct(h1, n1):.2f}%, pianoplayer "
+                f"{pct(h2, n2):.2f}% (learned {pp_gain:+.2f} points")
+        if loco:
+            h3, n3 = np.sum([hits(loco[p.name], p.ref) for p in on], axis=0)
+            line += f"; by collection {pct(h3, n3):.2f}%, {pct(h3, n3) - pct(h2, n2):+.2f}"
+        print(line + ")")
     disagreements(dense, est)
     from pianocg_plugins.fingering.learned import BUILTIN_PATH
 
@@ -394,7 +429,11 @@ def main(argv=None) -> int:
               pct(o[2], o[3]) - pct(o[0], o[1]), pct(o[2], o[3]) - pct(o[0], o[1]) >= 5,
               f"{pp_gain:+.2f} points on its excerpts" if pp else "not run",
               (pp_gain >= 10) if pp else "not run"))
-    print(f"  ergonomic weight chosen per fold: {dict(chosen)}")
+    if loco:
+        print("  by collection: {:.2f}% of all dense; outside Clementi {:+.2f} points over the "
+              "hand-set model".format(pct(a[4], a[5]), pct(o[4], o[5]) - pct(o[0], o[1])))
+    print(f"  ergonomic weight chosen per fold: by piece {dict(chosen)}"
+          + (f", by collection {dict(chosen_c)}" if loco else ""))
     print(f"  corpus benchmark: {time.perf_counter() - t0:.0f} s")
     return 0
 
