@@ -216,3 +216,37 @@ def test_cli_default_is_the_learned_model_and_ergonomic_on_request(tmp_path):
         got = [int(line.split("\t")[-1]) for line in out.read_text().splitlines()[1:]]
         assert got == want[name].solve().fingering.fingers().tolist()
         assert violations(want[name].last.fingering) == []
+
+
+def write_chord_pig(path, chords, fingers, step=0.5):
+    """A right-hand PIG file of chords (each a list of pitches, fingers bottom to top)."""
+    lines = ["//Version: PianoFingering_v170101"]
+    k = 0
+    for i, (ch, fs) in enumerate(zip(chords, fingers)):
+        for p, f in zip(ch, fs):
+            lines.append(f"{k}\t{i * step:.6f}\t{(i + 1) * step:.6f}\t{note_name(p)}\t64\t80\t0\t{f}")
+            k += 1
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return path
+
+
+def test_within_chord_table_learns_how_a_chord_is_held(tmp_path):
+    """Trained on an edition that holds C-E-G as 1-2-4 (the ergonomic model: 1-3-5), the
+    within-chord table makes the model hold it so, and survives the table's round trip."""
+    chords = [[60, 64, 67], [62, 65, 69]] * 6
+    held = [[1, 2, 4], [1, 2, 4]] * 6
+    pig = write_chord_pig(tmp_path / "c.txt", chords, held)
+    model = train([read_score(pig)], LearnedWeights(prior_strength=1.0, ergonomic=1.0,
+                                                    refine_rate=0.2))
+    assert np.ptp(model.chord) > 0  # the perceptron moved the chord table
+    score = read_score(pig)
+    erg = np.abs(FingeringSolver(score, use_given=False).solve().fingering.fingers())
+    ours = np.abs(FingeringSolver(score, use_given=False, learned=model).solve().fingering.fingers())
+    want = np.array([f for fs in held for f in fs])
+    assert (erg == want).mean() < 0.8
+    assert (ours == want).mean() > 0.9
+    write_table(tmp_path / "t.toml", model)
+    back = table_from_toml(tmp_path / "t.toml")
+    assert np.array_equal(back.chord, model.chord)
+    again = np.abs(FingeringSolver(score, use_given=False, learned=back).solve().fingering.fingers())
+    assert np.array_equal(again, ours)
