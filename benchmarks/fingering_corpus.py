@@ -48,7 +48,7 @@ BIN = Path(sys.executable).parent
 Q_S = 0.5  # the set's nominal time: a quarter note = 0.5 s
 GRID = 12  # the MusicXML written for pianoplayer puts onsets on 1/12 of a quarter
 FOLDS = 5
-GRID_ERGONOMIC = (1.0, 2.0, 4.0)  # the inner cross-validation chooses among these
+GRID_ERGONOMIC = (1.0, 2.0, 3.0, 4.0)  # the inner cross-validation chooses among these
 OWN_FOLD_NOTES = 400  # a collection this large (fingered dense notes) is a fold of its own
 
 
