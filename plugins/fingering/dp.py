@@ -202,16 +202,21 @@ def hand_terms(hp: HandProblem, model: CostModel, table: MeasuredTable | None = 
 
 def chord_cells(hp: HandProblem, states: list[np.ndarray]) -> list[np.ndarray | None]:
     """Per event of k ≥ 2 keys: the within-chord cell (`learned.chord_index`) of each
-    state's k − 1 neighbouring key pairs, (S, k − 1); None for a single note."""
+    state's k − 1 neighbouring key pairs, (S, k − 1); None for a single note. Chords
+    repeat, so each distinct one (intervals, colours, states) is indexed once."""
     out: list[np.ndarray | None] = []
+    seen: dict = {}
     for e, st in zip(hp.events, states):
         if st.shape[1] < 2:
             out.append(None)
             continue
         iv = np.diff(e.semi)  # ascending in the mirrored frame
-        out.append(chord_index(st[:, :-1], st[:, 1:], np.broadcast_to(iv, (len(st), len(iv))),
-                               np.broadcast_to(e.black[:-1], (len(st), len(iv))),
-                               np.broadcast_to(e.black[1:], (len(st), len(iv)))))
+        key = (iv.tobytes(), e.black.tobytes(), st.tobytes())
+        hit = seen.get(key)
+        if hit is None:
+            hit = seen[key] = chord_index(st[:, :-1], st[:, 1:], iv[None, :], e.black[None, :-1],
+                                          e.black[None, 1:])
+        out.append(hit)
     return out
 
 
