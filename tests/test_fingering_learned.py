@@ -105,6 +105,26 @@ def test_refinement_makes_the_written_fingering_cheaper(tmp_path):
     assert np.isclose(float(np.dot(theta[cells], wts)), learned_part)
 
 
+def test_loss_augmented_refinement_wins_by_a_margin(tmp_path):
+    """With a margin the perceptron trains until the written fingering beats every rival
+    by that margin per note the rival gets wrong: decoded with the margin's handicap the
+    written fingering still wins, and without it (what the solver does) it is chosen."""
+    figure = [60, 64, 62, 65, 64, 67, 65, 69]
+    edition = [1, 3, 2, 4, 3, 5, 4, 5]
+    score = read_score(write_pig_file(tmp_path / "e.txt", figure * 3, edition * 3))
+    w = LearnedWeights(prior_strength=1.0, ergonomic=1.0)
+    start = fit(np.zeros_like(count_pairs(score)), w)
+    ex = examples_of(score)
+    free, _ = ex[0]
+    assert free.wrong is not None and len(free.wrong) == len(free.states)
+    for st, k in zip(free.states, free.wrong):  # each state's count of contradicted fingers
+        assert k.shape == (len(st),) and k.min() == 0
+    done = refine(start, ex, epochs=30, rate=0.2, margin=0.5)
+    for m in (0.5, 0.0):
+        got = solve_terms(free, done, margin=m).choice
+        assert [int(st[c][0]) for st, c in zip(free.states, got)] == edition * 3
+
+
 def test_builtin_model_fingers_textbook_scales():
     """C major over two octaves, both hands, with the shipped model: the right hand
     exactly as the textbook; the left from 5 to 1 with the fewest crossings (3), the

@@ -161,6 +161,8 @@ class HandTerms:
     tri_cells: list[np.ndarray | None] | None = None  # per event: three-note cells (`learned.tri_index`)
     chord_cells: list[np.ndarray | None] | None = None  # per event: (S, k-1) within-chord
     # cells of its neighbouring keys (`learned.chord_index`), None for a single note
+    wrong: list[np.ndarray] | None = None  # training only: per event, each state's count
+    # of notes whose written finger it contradicts (`training.examples_of`)
 
 
 def hand_terms(hp: HandProblem, model: CostModel, table: MeasuredTable | None = None,
@@ -254,9 +256,12 @@ def _scaled(c: np.ndarray, w: float) -> np.ndarray:
     return np.where(c >= BIG, c, w * c)
 
 
-def solve_terms(terms: HandTerms, learned: LearnedModel | None = None) -> HandSolution:
+def solve_terms(terms: HandTerms, learned: LearnedModel | None = None,
+                margin: float = 0.0) -> HandSolution:
     """The exact Viterbi over a hand's costs; with a learned model, its −log P on every
-    transition plus its ergonomic weight × the ergonomic costs (`learned.py`)."""
+    transition plus its ergonomic weight × the ergonomic costs (`learned.py`). In
+    training, `margin` > 0 makes each state cheaper by that many points per written
+    finger it contradicts (`terms.wrong`): the loss-augmented decoding of the perceptron."""
     states, unary, total, tri = terms.states, terms.unary, terms.total, terms.tri
     if learned is not None:
         w = learned.weights.ergonomic
@@ -269,6 +274,8 @@ def solve_terms(terms: HandTerms, learned: LearnedModel | None = None) -> HandSo
         if len(total):
             lc = learned.cost.ravel()[terms.cells]
             total = np.where(total >= BIG, BIG, w * total + lc)
+    if margin and terms.wrong is not None:
+        unary = [u - margin * k for u, k in zip(unary, terms.wrong)]
     n_tr = len(states) - 1
     trans: list[np.ndarray] = [None] * n_tr
     start = 0

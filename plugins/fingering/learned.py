@@ -23,9 +23,11 @@ a leap, step or repeat, `MOVES`) and of every two neighbouring keys of a chord (
 fingers × interval × colours, `CHORD_SHAPE`: how a chord is held, which the pair table
 does not see). The counts give the table a start; the averaged
 structured perceptron (`training.refine`) then corrects the tables where the exact
-Viterbi still disagrees with the editions. The ergonomic term carries the tempo and
-loudness dependence of the paper and every impossible transition stays impossible
-(`costs.BIG`): the hard rules are untouched.
+Viterbi still disagrees with the editions, decoding loss-augmented (a rival fingering is
+favoured by `refine_margin` points per note it gets wrong, so the edition's must win by a
+margin: a structured hinge loss rather than the bare perceptron's). The ergonomic term
+carries the tempo and loudness dependence of the paper and every impossible transition
+stays impossible (`costs.BIG`): the hard rules are untouched.
 
 This module holds the model and its table format; `training.py` fits it.
 """
@@ -68,6 +70,9 @@ class LearnedWeights:
     ergonomic: float = 4.0           # weight of the ergonomic costs beside the learned ones
     refine_epochs: float = 8.0       # passes of the perceptron over the dense scores
     refine_rate: float = 0.05        # its step, in cost points
+    refine_margin: float = 1.5       # cost points per wrong note the perceptron's free
+    # path is favoured by (loss-augmented decoding: the written fingering must win by a
+    # margin that grows with how many notes a rival gets wrong); 0 = the plain perceptron
 
 
 def interval_bin(interval) -> np.ndarray:

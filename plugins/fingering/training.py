@@ -125,7 +125,8 @@ def train_from(counts: np.ndarray, examples: list, weights: LearnedWeights,
     """`fit` then `refine`: what `train` does, from counts and examples made beforehand
     (cross-validation makes them once per score)."""
     start = fit(counts, weights, source=source)
-    return refine(start, examples, int(weights.refine_epochs), weights.refine_rate)
+    return refine(start, examples, int(weights.refine_epochs), weights.refine_rate,
+                  weights.refine_margin)
 
 
 def path_cells(terms: HandTerms, choice: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -156,7 +157,7 @@ def path_cells(terms: HandTerms, choice: np.ndarray) -> tuple[np.ndarray, np.nda
 
 
 def refine(start: LearnedModel, examples: list[tuple[HandTerms, HandTerms]],
-           epochs: int, rate: float) -> LearnedModel:
+           epochs: int, rate: float, margin: float = 0.0) -> LearnedModel:
     """Discriminative refinement of a table by the averaged structured perceptron.
 
     Each example is one hand of a fingered score twice: its free problem and the same
@@ -170,7 +171,10 @@ def refine(start: LearnedModel, examples: list[tuple[HandTerms, HandTerms]],
     over every step (the usual remedy for the perceptron's noise), each shifted so its
     least cost is 0: every path of a hand has the same number of transitions, of
     three-note figures and of neighbouring chord keys, and each transition's learned part is a mean, so the shift
-    changes no fingering."""
+    changes no fingering. With `margin` > 0 the free path is decoded loss-augmented
+    (each note it fingers against the edition makes it `margin` points cheaper), so the
+    tables move until the written fingering wins by a margin (a structured hinge loss:
+    fewer updates that only fit one excerpt's ties, a table that generalises better)."""
     from .dp import solve_terms  # dp imports learned; training is imported on demand
 
     theta = np.concatenate([start.cost.ravel(), start.tri.ravel(), start.chord.ravel()])
@@ -187,7 +191,7 @@ def refine(start: LearnedModel, examples: list[tuple[HandTerms, HandTerms]],
             free, pinned = examples[j]
             pair, tri, chord = split(theta)
             m = LearnedModel(pair, tri, start.weights, chord=chord)
-            got = solve_terms(free, m).choice
+            got = solve_terms(free, m, margin).choice
             want = solve_terms(pinned, m).choice
             g = (np.bincount(*path_cells(pinned, want), minlength=size)
                  - np.bincount(*path_cells(free, got), minlength=size))
@@ -209,5 +213,7 @@ def examples_of(score: Score, model: CostModel | None = None) -> list[tuple[Hand
     for hand in free.hands:
         a, b = hand_terms(free.hands[hand], model), hand_terms(pinned.hands[hand], model)
         if a is not None and b is not None and any(np.any(e.pins) for e in pinned.hands[hand].events):
+            a.wrong = [((e.pins != 0) & (st != e.pins)).sum(axis=1).astype(float)
+                       for e, st in zip(pinned.hands[hand].events, a.states)]
             out.append((a, b))
     return out
