@@ -6,9 +6,10 @@ Honesty of the cross-validation. A *piece* is one Mutopia source: its dense exce
 (several bar ranges of one score) and its sparse whole score are the same music, so they
 always share a fold. The pieces are dealt round-robin (sorted by source) into `FOLDS`
 folds; for each fold the model is trained on the other folds' dense and sparse files and
-tested on the fold's dense excerpts. The one mixing weight searched (the ergonomic
-weight, `GRID_ERGONOMIC`) is chosen *inside* the training folds: trained on three of them,
-scored on the fourth (the next fold), so nothing of the test fold picks it. The stricter
+tested on the fold's dense excerpts. The two hyper-parameters searched, the ergonomic
+weight (`GRID_ERGONOMIC`) and the perceptron's loss-augmented margin (`GRID_MARGIN`), are
+chosen jointly *inside* the training folds: trained on three of them, scored on the fourth
+(the next fold), so nothing of the test fold picks either. The stricter
 split by collection (a composer's works, Clementi's Op. 42 being 73% of the set) is run
 the same way: each large collection is a fold (`collection_folds`), the small ones share
 one, a test piece's whole collection is absent from its training and inner folds; it is
@@ -49,6 +50,7 @@ Q_S = 0.5  # the set's nominal time: a quarter note = 0.5 s
 GRID = 12  # the MusicXML written for pianoplayer puts onsets on 1/12 of a quarter
 FOLDS = 5
 GRID_ERGONOMIC = (1.0, 2.0, 3.0, 4.0)  # the inner cross-validation chooses among these
+GRID_MARGIN = (0.0, 0.8, 1.5, 3.0)  # × these perceptron margins (`refine_margin`): 16 fits
 OWN_FOLD_NOTES = 400  # a collection this large (fingered dense notes) is a fold of its own
 
 
@@ -166,8 +168,8 @@ def collection_folds(pieces: list[Piece]) -> dict[str, int]:
 
 def cross_validate(pieces: list[Piece], fold_of, n_folds: int, names: list[str] | None = None):
     """Per dense piece, the learned model's fingering with its fold held out (`fold_of`:
-    piece → fold, −1 = always trained on); the ergonomic weight each fold chose inside
-    its training folds (trained on all but the next fold, scored on that one)."""
+    piece → fold, −1 = always trained on); the (ergonomic weight, margin) each fold chose
+    inside its training folds (trained on all but the next fold, scored on that one)."""
     from pianocg_plugins.fingering.learned import LearnedWeights
 
     est, chosen = {}, {}
@@ -176,11 +178,12 @@ def cross_validate(pieces: list[Piece], fold_of, n_folds: int, names: list[str] 
         inner = next(j for j in ((k + d) % n_folds for d in range(1, n_folds)) if j != k)
         fit_on = [p for p in train if fold_of(p) != inner]
         check = [p for p in train if fold_of(p) == inner]
-        rates = {w: score_on(check, train_on(fit_on, replace(LearnedWeights(), ergonomic=w)))
-                 for w in GRID_ERGONOMIC}
-        best = max(GRID_ERGONOMIC, key=lambda w: (rates[w], -abs(w - 2.0)))
+        grid = [(w, m) for m in GRID_MARGIN for w in GRID_ERGONOMIC]
+        weights = lambda wm: replace(LearnedWeights(), ergonomic=wm[0], refine_margin=wm[1])
+        rates = {wm: score_on(check, train_on(fit_on, weights(wm))) for wm in grid}
+        best = max(grid, key=lambda wm: (rates[wm], -abs(wm[0] - 2.0), -wm[1]))
         chosen[k] = best
-        model = train_on(train, replace(LearnedWeights(), ergonomic=best))
+        model = train_on(train, weights(best))
         test = [p for p in pieces if p.dense and fold_of(p) == k]
         for p in test:
             est[p.name] = decode(p, model)
@@ -189,11 +192,14 @@ def cross_validate(pieces: list[Piece], fold_of, n_folds: int, names: list[str] 
         h = sum(hits(decode(p), p.ref)[0] for p in test)
         gen = 100 * np.mean([np.divide(*hits(est[p.name], p.ref)) for p in test])
         label = f"fold {k}" + (f" ({names[k]})" if names else "")
-        print(f"  {label}: {len(test):3d} dense excerpts, {b:5d} fingered notes; ergonomic "
-              f"weight chosen inside the training folds: {best:g} (inner: " +
-              ", ".join(f"{w:g} → {100 * r:.2f}%" for w, r in rates.items()) +
-              f"); test {100 * a / max(b, 1):.2f}% (hand-set {100 * h / max(b, 1):.2f}%; "
+        print(f"  {label}: {len(test):3d} dense excerpts, {b:5d} fingered notes; chosen "
+              f"inside the training folds: ergonomic weight {best[0]:g}, margin {best[1]:g}; "
+              f"test {100 * a / max(b, 1):.2f}% (hand-set {100 * h / max(b, 1):.2f}%; "
               f"mean M_gen {gen:.2f}%)", flush=True)
+        print("    inner (margin: % per ergonomic weight " +
+              "/".join(f"{w:g}" for w in GRID_ERGONOMIC) + "): " + "; ".join(
+                  f"{m:g}: " + " / ".join(f"{100 * rates[(w, m)]:.2f}" for w in GRID_ERGONOMIC)
+                  for m in GRID_MARGIN), flush=True)
     return est, chosen
 
 
@@ -205,7 +211,7 @@ def by_piece(pieces: list[Piece]):
 
 def by_collection(pieces: list[Piece]):
     """The stricter split: a test piece's whole collection (dense and sparse files) is
-    left out of its training folds and of the inner choice of the weight."""
+    left out of its training folds and of the inner choice of the weight and margin."""
     fold = collection_folds(pieces)
     n = max(fold.values()) + 1
     names = [", ".join(sorted(c for c in fold if fold[c] == k)) for k in range(n)]
@@ -355,12 +361,12 @@ def main(argv=None) -> int:
     print(f"\nfingering_pd: {len(dense)} dense excerpts, {len(pieces) - len(dense)} sparse scores "
           f"(read and costed in {time.perf_counter() - t0:.1f} s)")
     print(f"cross-validation by piece ({FOLDS} folds; a piece's excerpts and whole score in "
-          f"one fold; weight chosen inside the training folds):")
+          f"one fold; weight and margin chosen inside the training folds):")
     est, chosen = by_piece(pieces)
     loco, chosen_c = {}, {}
     if not args.skip_collections:
         print("cross-validation by collection (a test piece's whole collection never in its "
-              "training folds, nor in the inner choice of the weight):")
+              "training folds, nor in the inner choice of the weight and margin):")
         loco, chosen_c = by_collection(pieces)
     hand = {p.name: decode(p) for p in dense}
     pp = {}
@@ -432,8 +438,9 @@ def main(argv=None) -> int:
     if loco:
         print("  by collection: {:.2f}% of all dense; outside Clementi {:+.2f} points over the "
               "hand-set model".format(pct(a[4], a[5]), pct(o[4], o[5]) - pct(o[0], o[1])))
-    print(f"  ergonomic weight chosen per fold: by piece {dict(chosen)}"
-          + (f", by collection {dict(chosen_c)}" if loco else ""))
+    fmt = lambda ch: "{" + ", ".join(f"{k}: w {w:g} m {m:g}" for k, (w, m) in ch.items()) + "}"
+    print(f"  (ergonomic weight, margin) chosen per fold: by piece {fmt(chosen)}"
+          + (f", by collection {fmt(chosen_c)}" if loco else ""))
     print(f"  corpus benchmark: {time.perf_counter() - t0:.0f} s")
     return 0
 
