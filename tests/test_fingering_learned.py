@@ -105,6 +105,26 @@ def test_refinement_makes_the_written_fingering_cheaper(tmp_path):
     assert np.isclose(float(np.dot(theta[cells], wts)), learned_part)
 
 
+def test_loss_augmented_refinement_wins_by_a_margin(tmp_path):
+    """With a margin the perceptron trains until the written fingering beats every rival
+    by that margin per note the rival gets wrong: decoded with the margin's handicap the
+    written fingering still wins, and without it (what the solver does) it is chosen."""
+    figure = [60, 64, 62, 65, 64, 67, 65, 69]
+    edition = [1, 3, 2, 4, 3, 5, 4, 5]
+    score = read_score(write_pig_file(tmp_path / "e.txt", figure * 3, edition * 3))
+    w = LearnedWeights(prior_strength=1.0, ergonomic=1.0)
+    start = fit(np.zeros_like(count_pairs(score)), w)
+    ex = examples_of(score)
+    free, _ = ex[0]
+    assert free.wrong is not None and len(free.wrong) == len(free.states)
+    for st, k in zip(free.states, free.wrong):  # each state's count of contradicted fingers
+        assert k.shape == (len(st),) and k.min() == 0
+    done = refine(start, ex, epochs=30, rate=0.2, margin=0.5)
+    for m in (0.5, 0.0):
+        got = solve_terms(free, done, margin=m).choice
+        assert [int(st[c][0]) for st, c in zip(free.states, got)] == edition * 3
+
+
 def test_builtin_model_fingers_textbook_scales():
     """C major over two octaves, both hands, with the shipped model: the right hand
     exactly as the textbook; the left from 5 to 1 with the fewest crossings (3), the
@@ -216,3 +236,37 @@ def test_cli_default_is_the_learned_model_and_ergonomic_on_request(tmp_path):
         got = [int(line.split("\t")[-1]) for line in out.read_text().splitlines()[1:]]
         assert got == want[name].solve().fingering.fingers().tolist()
         assert violations(want[name].last.fingering) == []
+
+
+def write_chord_pig(path, chords, fingers, step=0.5):
+    """A right-hand PIG file of chords (each a list of pitches, fingers bottom to top)."""
+    lines = ["//Version: PianoFingering_v170101"]
+    k = 0
+    for i, (ch, fs) in enumerate(zip(chords, fingers)):
+        for p, f in zip(ch, fs):
+            lines.append(f"{k}\t{i * step:.6f}\t{(i + 1) * step:.6f}\t{note_name(p)}\t64\t80\t0\t{f}")
+            k += 1
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return path
+
+
+def test_within_chord_table_learns_how_a_chord_is_held(tmp_path):
+    """Trained on an edition that holds C-E-G as 1-2-4 (the ergonomic model: 1-3-5), the
+    within-chord table makes the model hold it so, and survives the table's round trip."""
+    chords = [[60, 64, 67], [62, 65, 69]] * 6
+    held = [[1, 2, 4], [1, 2, 4]] * 6
+    pig = write_chord_pig(tmp_path / "c.txt", chords, held)
+    model = train([read_score(pig)], LearnedWeights(prior_strength=1.0, ergonomic=1.0,
+                                                    refine_rate=0.2))
+    assert np.ptp(model.chord) > 0  # the perceptron moved the chord table
+    score = read_score(pig)
+    erg = np.abs(FingeringSolver(score, use_given=False).solve().fingering.fingers())
+    ours = np.abs(FingeringSolver(score, use_given=False, learned=model).solve().fingering.fingers())
+    want = np.array([f for fs in held for f in fs])
+    assert (erg == want).mean() < 0.8
+    assert (ours == want).mean() > 0.9
+    write_table(tmp_path / "t.toml", model)
+    back = table_from_toml(tmp_path / "t.toml")
+    assert np.array_equal(back.chord, model.chord)
+    again = np.abs(FingeringSolver(score, use_given=False, learned=back).solve().fingering.fingers())
+    assert np.array_equal(again, ours)

@@ -22,7 +22,8 @@ import numpy as np
 
 from .costs import (BIG, RULES, TRIPLE_RULES, CostModel, chord_costs, note_costs, pair_costs,
                     triple_costs)
-from .learned import MOVE_LEAP, TRI_SHAPE, LearnedModel, cell_index, move_class, tri_index
+from .learned import (MOVE_LEAP, TRI_SHAPE, LearnedModel, cell_index, chord_index, move_class,
+                      tri_index)
 from .measured import MeasuredTable
 from .problem import STATES, HandEvent, HandProblem, chord_table
 
@@ -158,6 +159,10 @@ class HandTerms:
     hand: int
     cells: np.ndarray | None = None  # learned-table cell of every flat entry (`learned.cell_index`)
     tri_cells: list[np.ndarray | None] | None = None  # per event: three-note cells (`learned.tri_index`)
+    chord_cells: list[np.ndarray | None] | None = None  # per event: (S, k-1) within-chord
+    # cells of its neighbouring keys (`learned.chord_index`), None for a single note
+    wrong: list[np.ndarray] | None = None  # training only: per event, each state's count
+    # of notes whose written finger it contradicts (`training.examples_of`)
 
 
 def hand_terms(hp: HandProblem, model: CostModel, table: MeasuredTable | None = None,
@@ -194,7 +199,27 @@ def hand_terms(hp: HandProblem, model: CostModel, table: MeasuredTable | None = 
     cells = (cell_index(flat["fa"], flat["fb"], flat["sb"] - flat["sa"], flat["ba"], flat["bb"])
              if len(total) else np.zeros(0, int))  # semitones in the mirrored frame
     return HandTerms(list(states), list(unary), flat, total, order, sizes, tri, hp.hand, cells,
-                     triple_cells(hp, states))
+                     triple_cells(hp, states), chord_cells(hp, states))
+
+
+def chord_cells(hp: HandProblem, states: list[np.ndarray]) -> list[np.ndarray | None]:
+    """Per event of k ≥ 2 keys: the within-chord cell (`learned.chord_index`) of each
+    state's k − 1 neighbouring key pairs, (S, k − 1); None for a single note. Chords
+    repeat, so each distinct one (intervals, colours, states) is indexed once."""
+    out: list[np.ndarray | None] = []
+    seen: dict = {}
+    for e, st in zip(hp.events, states):
+        if st.shape[1] < 2:
+            out.append(None)
+            continue
+        iv = np.diff(e.semi)  # ascending in the mirrored frame
+        key = (iv.tobytes(), e.black.tobytes(), st.tobytes())
+        hit = seen.get(key)
+        if hit is None:
+            hit = seen[key] = chord_index(st[:, :-1], st[:, 1:], iv[None, :], e.black[None, :-1],
+                                          e.black[None, 1:])
+        out.append(hit)
+    return out
 
 
 _TRI_FULL = tri_index(*(np.indices((5, 5, 5)) + 1), -MOVE_LEAP, -MOVE_LEAP)  # both moves class 0
@@ -203,16 +228,22 @@ _N_MOVES = TRI_SHAPE[-1]
 
 def triple_cells(hp: HandProblem, states: list[np.ndarray]) -> list[np.ndarray | None]:
     """Per event i with single notes at i-1, i, i+1: the learned three-note table's cell
-    of every (S_{i-1}, S_i, S_{i+1}) (`learned.tri_index`); None elsewhere."""
+    of every (S_{i-1}, S_i, S_{i+1}) (`learned.tri_index`); None elsewhere. The moves of
+    all the hand's figures are classed in one call (the solve's speed)."""
     n = len(hp.events)
     out: list[np.ndarray | None] = [None] * n
-    ev = hp.events
-    for i in range(1, n - 1):
+    if n < 3:
+        return out
+    single = np.array([st.shape[1] == 1 for st in states], dtype=bool)
+    mids = np.flatnonzero(single[:-2] & single[1:-1] & single[2:]) + 1
+    if not len(mids):
+        return out
+    semi = np.array([e.semi[0] if s else 0 for e, s in zip(hp.events, single)])
+    moves = move_class(np.diff(semi))  # moves[i]: from event i to i + 1
+    offset = moves[mids - 1] * _N_MOVES + moves[mids]  # the moves are the last two axes
+    for i, off in zip(mids.tolist(), offset.tolist()):
+        full = _TRI_FULL + off
         sa, sb, sc = states[i - 1], states[i], states[i + 1]
-        if sa.shape[1] != 1 or sb.shape[1] != 1 or sc.shape[1] != 1:
-            continue
-        m1, m2 = move_class([ev[i].semi[0] - ev[i - 1].semi[0], ev[i + 1].semi[0] - ev[i].semi[0]])
-        full = _TRI_FULL + (int(m1) * _N_MOVES + int(m2))  # the moves are the last two axes
         if len(sa) == 5 and len(sb) == 5 and len(sc) == 5:
             out[i] = full
         else:
@@ -225,19 +256,26 @@ def _scaled(c: np.ndarray, w: float) -> np.ndarray:
     return np.where(c >= BIG, c, w * c)
 
 
-def solve_terms(terms: HandTerms, learned: LearnedModel | None = None) -> HandSolution:
+def solve_terms(terms: HandTerms, learned: LearnedModel | None = None,
+                margin: float = 0.0) -> HandSolution:
     """The exact Viterbi over a hand's costs; with a learned model, its −log P on every
-    transition plus its ergonomic weight × the ergonomic costs (`learned.py`)."""
+    transition plus its ergonomic weight × the ergonomic costs (`learned.py`). In
+    training, `margin` > 0 makes each state cheaper by that many points per written
+    finger it contradicts (`terms.wrong`): the loss-augmented decoding of the perceptron."""
     states, unary, total, tri = terms.states, terms.unary, terms.total, terms.tri
     if learned is not None:
         w = learned.weights.ergonomic
-        unary = [_scaled(u, w) for u in unary]
+        ch = learned.chord.ravel()
+        unary = [_scaled(u, w) + (0.0 if c is None else ch[c].sum(-1))
+                 for u, c in zip(unary, terms.chord_cells or [None] * len(unary))]
         t3 = learned.tri.ravel()
         tri = [None if c is None else (0.0 if g is None else w * g) + t3[c]
                for g, c in zip(tri, terms.tri_cells)]
         if len(total):
             lc = learned.cost.ravel()[terms.cells]
             total = np.where(total >= BIG, BIG, w * total + lc)
+    if margin and terms.wrong is not None:
+        unary = [u - margin * k for u, k in zip(unary, terms.wrong)]
     n_tr = len(states) - 1
     trans: list[np.ndarray] = [None] * n_tr
     start = 0
@@ -258,8 +296,11 @@ def chosen_ergonomic(terms: HandTerms, choice: np.ndarray) -> np.ndarray:
     start = 0
     for i, n in zip(terms.order, terms.sizes):
         na, nb = len(terms.states[i]), len(terms.states[i + 1])
-        m = terms.total[start:start + n].reshape(na, nb, -1)[choice[i], choice[i + 1]]
-        out[i] = BIG if m.max() >= BIG else m.mean()
+        if n == na * nb:  # single notes: one entry per pair of states
+            out[i] = terms.total[start + choice[i] * nb + choice[i + 1]]
+        else:
+            m = terms.total[start:start + n].reshape(na, nb, -1)[choice[i], choice[i + 1]]
+            out[i] = BIG if m.max() >= BIG else m.mean()
         start += n
     for i, g in enumerate(terms.tri):  # three-note rules count with transition i, as the
         if g is not None and i < len(out):  # solver's report does
