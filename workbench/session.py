@@ -157,6 +157,11 @@ class Session:
             obj = apply_edits(kind, obj, self.edits.for_kind(kind))
         return obj
 
+    def remember(self, kind: str, mtime_ns: int, obj: Any) -> None:
+        """Hold `obj` as the artefact read from its file at `mtime_ns` (a reader's result
+        from elsewhere, e.g. a cache), so `load` serves it while the file is unchanged."""
+        self._cache[kind] = (mtime_ns, obj)
+
     def export(self, kind: str, dest: str | Path) -> Path:
         """Write a stage output with its manual edits applied to `dest` (a file outside
         the session's inputs and fixed outputs: the edits stay edits over the stage's

@@ -3,6 +3,8 @@
 `load_view_data` runs in a worker thread. Each artefact is loaded on its own: one that
 is missing is simply absent; one that fails to load leaves a one-line message in
 `messages` (shown in the status bar and the Problems list) and never stops the rest.
+The audio can be loaded on its own first (`load_audio`), so the spectrogram starts while
+the rest loads; the score comes from its cache in the session (`score_cache`).
 """
 
 from __future__ import annotations
@@ -51,6 +53,7 @@ class ViewData:
     problems: list[Problem] = field(default_factory=list)
     messages: list[str] = field(default_factory=list)
     clock_map: ClockMap = field(default_factory=ClockMap.identity)
+    complete: bool = True  # False for the first part of a session's load (more follows)
 
     @property
     def duration_s(self) -> float:
@@ -86,15 +89,59 @@ def _try(data: ViewData, what: str, fn) -> Any:
     return None
 
 
-def load_view_data(session: Session, progress: Progress | None = None) -> ViewData:
-    progress = progress or Progress()
+# What each main view draws, loaded before the rest so the view shows its data sooner
+# (the trajectories view: the capture it shows first, see `first_kinds`).
+VIEW_KINDS = {
+    "playback": ("animation", "markers", "synced", "score", "onsets"),
+    "spectrogram": ("audio", "score", "onsets"),
+    "score": ("score", "onsets", "fingering"),
+}
+
+
+def first_kinds(session: Session, main_view: str) -> tuple[str, ...]:
+    """The artefacts `main_view` needs, to load first (the rest follows)."""
+    if main_view == "trajectories":
+        return tuple(k for k in CAPTURE_KINDS if session.has(k))[:1]
+    return VIEW_KINDS.get(main_view, ())
+
+
+def merged(first: ViewData, rest: ViewData) -> ViewData:
+    """`rest` with what `first` loaded (two loads of one session's disjoint artefacts)."""
+    for f in ("score", "audio", "onsets", "fingering", "motion"):
+        if getattr(rest, f) is None:
+            setattr(rest, f, getattr(first, f))
+    rest.captures = {**first.captures, **rest.captures}
+    if first.motion is not None and rest.motion is first.motion:
+        rest.strikes, rest.animation_offset_s = first.strikes, first.animation_offset_s
+    rest.messages = first.messages + rest.messages
+    return rest
+
+
+def load_audio(session: Session) -> ViewData:
+    """Only the session's audio (for the spectrogram, which takes longest to show)."""
     data = ViewData()
-    steps = ["score", "audio", "onsets", "fingering", *CAPTURE_KINDS, "animation"]
+    if session.has("audio"):
+        data.audio = _try(data, "audio", lambda: session.load("audio"))
+    return data
+
+
+def load_view_data(session: Session, progress: Progress | None = None,
+                   skip: tuple[str, ...] = (), only: tuple[str, ...] | None = None) -> ViewData:
+    """Everything the views draw but the artefacts in `skip` (e.g. "audio" when
+    `load_audio` fetched it); with `only`, just those artefacts and what comes with them
+    (the sync and animation reports, the truth), not the stages' problems — a first part
+    to show while the rest loads (`complete` is then False)."""
+    from .score_cache import load_score
+
+    progress = progress or Progress()
+    data = ViewData(complete=only is None)
+    steps = [k for k in ("score", "audio", "onsets", "fingering", *CAPTURE_KINDS, "animation")
+             if k not in skip and (only is None or k in only)]
     for i, kind in enumerate(steps):
         progress(i / (len(steps) + 2), f"loading {kind}")
         if not session.has(kind):
             continue
-        obj = _try(data, kind, lambda k=kind: session.load(k))
+        obj = _try(data, kind, lambda k=kind: load_score(session) if k == "score" else session.load(k))
         if obj is None:
             continue
         if kind in CAPTURE_KINDS:
@@ -122,8 +169,9 @@ def load_view_data(session: Session, progress: Progress | None = None) -> ViewDa
             data.animation_offset_s = float(arep.get("time_offset_s") or 0.0)
         except (TypeError, ValueError):
             data.animation_offset_s = 0.0
-    progress(0.95, "problems")
-    data.problems = _try(data, "problems", session.problems) or []
+    if only is None:
+        progress(0.95, "problems")
+        data.problems = _try(data, "problems", session.problems) or []
     progress(1.0, "loaded")
     return data
 

@@ -91,7 +91,8 @@ class JobManager(QObject):
 
     def submit(self, title: str, fn: Callable[[Progress], Any],
                on_done: Callable[[Any], None] | None = None,
-               on_error: Callable[[str], None] | None = None) -> Job:
+               on_error: Callable[[str], None] | None = None, priority: int = 0) -> Job:
+        """Run `fn` in the pool; a higher `priority` starts before queued jobs of a lower one."""
         job = Job(title, fn, self)
 
         def progressed(f: float, m: str) -> None:
@@ -122,7 +123,7 @@ class JobManager(QObject):
         self.jobs.append(job)
         self.started.emit(job)
         self.changed.emit()
-        self.pool.start(_Runnable(job))
+        self.pool.start(_Runnable(job), priority)
         return job
 
     def running(self) -> list[Job]:

@@ -12,6 +12,7 @@ outputs are loaded by `data.load_view_data` in a worker too, and the views only 
 
 from __future__ import annotations
 
+import copy
 import os
 import sys
 from pathlib import Path
@@ -30,7 +31,7 @@ from ..relabel import assign_points_edit, trace_point
 from ..session import Session
 from ..stages import Problem, registry
 from .compute import event_times, roll_notes
-from .data import ViewData, load_view_data
+from .data import ViewData, first_kinds, load_audio, load_view_data, merged
 from .fingering_edit import (Explainer, event_keys, format_pins, note_indices, parse_pins,
                              pinned_keys, pins_from_edits, supports_pins)
 from .jobs import JobManager, error_line
@@ -90,6 +91,8 @@ class MainWindow(QMainWindow):
         self._live_result = False
         self._load_job = None
         self._load_token = 0
+        self._shown_partial = False
+        self.loads_shown = 0  # how many times loaded data went to the views
         self._status_job = None
         self._status_again = False
         self._weight_token = 0
@@ -114,7 +117,8 @@ class MainWindow(QMainWindow):
             from .startup import open_after_first_paint
 
             self.show_message(f"opening {session}…")
-            open_after_first_paint(self, lambda: (self._ensure_3d(), self.open_session(session)))
+            # the session's loads start first: they run in workers while the 3D views build
+            open_after_first_paint(self, lambda: (self.open_session(session), self._ensure_3d()))
         elif session is not None:
             self.open_session(session)
         else:
@@ -444,12 +448,27 @@ class MainWindow(QMainWindow):
         self.undo.clear()
         self.cache = PreparedCache()
         self.selected_event = None
-        self.setWindowTitle(f"{s.name} — {APP_NAME}")
-        self.pipeline.populate(self.registry, s)
-        if self.workspaces.current is not None:
-            self.workspace_changed(self.workspaces.current)
+        ws = self.workspaces.current
+        self.setWindowTitle(f"{s.name} — {APP_NAME}" + (f" [{ws.title}]" if ws is not None else ""))
         self.reload()
+        self._load_stages(s)
         return True
+
+    def _load_stages(self, s: Session) -> None:
+        """The stages' plugins import in a worker (a second of imports the window would
+        otherwise freeze for); the Pipeline panel and the workspace's stage follow."""
+        registry_ = self.registry
+
+        def done(_stages) -> None:
+            if s is not self.session:
+                return
+            self.pipeline.populate(registry_, s)
+            if self.workspaces.current is not None:
+                self.workspace_changed(self.workspaces.current)
+            self._refresh_panels()
+
+        self.jobs.submit("loading stages", lambda _p: registry_.ordered(), on_done=done,
+                         on_error=self.show_error)
 
     def _open_dialog(self) -> None:
         d = QFileDialog.getExistingDirectory(self, "Open session folder")
@@ -559,17 +578,66 @@ class MainWindow(QMainWindow):
             self._jobs_changed()
 
     def reload(self) -> None:
-        """Reload every artefact the views draw (in a worker) and the panels' state."""
-        self._refresh_panels()
+        """Reload every artefact the views draw (in workers) and the panels' state. The
+        audio comes first on its own, so the spectrogram (the longest to compute) starts
+        while the rest loads; then what the workspace's main view draws, shown as soon as
+        it is there; then the rest, and the views get everything."""
         if self.session is None:
+            self._refresh_panels()
             return
         self._load_token += 1
         token = self._load_token
         session = self.session
-        self._load_job = self.jobs.submit(
-            "loading session", lambda p: load_view_data(session, p),
-            on_done=lambda d, tk=token: tk == self._load_token and self._loaded(d),
-            on_error=self.show_error)
+        ws = self.workspaces.current
+        first = first_kinds(session, ws.main) if ws is not None else ()
+        parts: dict[str, ViewData] = {}
+
+        def arrived(part: str, d: ViewData) -> None:
+            if token != self._load_token:
+                return
+            parts[part] = d
+            if part == "audio":
+                self._show_audio(d.audio)
+            if "audio" not in parts:
+                return
+            if part == "rest" or (part == "audio" and "rest" in parts):
+                data = merged(parts["audio"], parts["rest"])
+                if "first" in parts:
+                    data = merged(parts["first"], data)
+                self._loaded(data)
+            elif "first" in parts and not parts.get("first_shown"):
+                parts["first_shown"] = True
+                self._loaded(merged(parts["audio"], copy.copy(parts["first"])))
+
+        def failed(part: str, msg: str) -> None:
+            self.show_error(msg)
+            arrived(part, ViewData(complete=part != "first"))
+
+        def load_rest() -> None:
+            if token == self._load_token:
+                self._load_job = self.jobs.submit(
+                    "loading session", lambda p: load_view_data(session, p, skip=("audio", *first)),
+                    on_done=lambda d: arrived("rest", d), on_error=lambda m: failed("rest", m))
+
+        self.jobs.submit("loading audio", lambda _p: load_audio(session),
+                         on_done=lambda d: arrived("audio", d), on_error=lambda m: failed("audio", m),
+                         priority=1)
+        wanted = tuple(k for k in first if k != "audio")
+        if wanted:
+            self._load_job = self.jobs.submit(
+                "loading " + ", ".join(wanted), lambda p: load_view_data(session, p, only=wanted),
+                on_done=lambda d: (arrived("first", d), load_rest()),
+                on_error=lambda m: (failed("first", m), load_rest()))
+        else:
+            load_rest()
+        self._refresh_panels()
+
+    def _show_audio(self, rec) -> None:
+        """The spectrogram of `rec`, unless it shows (or is computing) that one already."""
+        spec = self.spectrogram
+        if getattr(self, "_audio_src", None) is not rec or (spec.spec is None and not spec.computing()):
+            self._audio_src = rec
+            spec.set_recording(rec)
 
     def _refresh_panels(self) -> None:
         """Session and pipeline states; they hash files, so in a worker."""
@@ -606,10 +674,14 @@ class MainWindow(QMainWindow):
         self._status_job.finished.connect(lambda j=self._status_job: finished(j))
 
     def _loaded(self, data: ViewData) -> None:
+        """Hand the loaded data to the views (twice per load: the main view's part, then
+        everything; messages and problems once, with everything)."""
         self.data = data
-        for m in data.messages:
-            self.show_message(m, error=True, timeout_ms=0)
-            self.errors.append(m)
+        self.loads_shown += 1
+        if data.complete:
+            for m in data.messages:
+                self.show_message(m, error=True, timeout_ms=0)
+                self.errors.append(m)
         tl = self.timeline.model
         cap_kind = data.default_capture()
         if cap_kind is not None:
@@ -618,9 +690,7 @@ class MainWindow(QMainWindow):
             tl.frame_rate = data.motion.rate
         tl.set_duration(data.duration_s)
         self.spectrogram.set_score(data.score)
-        if self.spectrogram.spec is None or getattr(self, "_audio_src", None) is not data.audio:
-            self._audio_src = data.audio
-            self.spectrogram.set_recording(data.audio)
+        self._show_audio(data.audio)
         if self.audio_clock.recording is not data.audio:
             self.timeline.model.pause()
             self.audio_clock.set_recording(data.audio)
@@ -633,13 +703,17 @@ class MainWindow(QMainWindow):
         frame_s = 1.0 / tl.frame_rate if tl.frame_rate > 0 else 1 / 120
         self.spectrogram.set_keystrokes(data.keystrokes, data.onsets, frame_s)
         self._draw_score_and_keys()
-        same = getattr(self, "_shown_root", None) == self.session.root
+        # the views keep their choices on a reload; after a first part, the full load
+        # chooses afresh (the capture preferred may only have come with it)
+        same = getattr(self, "_shown_root", None) == self.session.root and not self._shown_partial
         self._shown_root = self.session.root
+        self._shown_partial = not data.complete
         self.trajectories.clock_map = data.clock_map
         self.trajectories.set_captures(dict(data.captures), prefer=cap_kind, keep=same)
         self._show_gaps()
-        self.problems.set_problems(data.problems + [Problem("app", "error", m, severity="error")
-                                                    for m in data.messages])
+        if data.complete:
+            self.problems.set_problems(data.problems + [Problem("app", "error", m, severity="error")
+                                                        for m in data.messages])
         self._time_changed(tl.time)
         self._weight_for(self.selected_event)
         n = self.score_view.selected_note

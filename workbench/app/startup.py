@@ -1,8 +1,10 @@
 """How long `pianocg open` takes to show something, for `benchmarks/app_views.py`.
 
 With `PIANOCG_REPORT_FIRST_PAINT` set, `run_app` calls `report_first_paint`: the window
-prints one line when it paints its first frame (`first-frame`) and one when the session's
-data has loaded and its main view has painted with it (`session-shown`), each with the
+prints one line when it paints its first frame (`first-frame`), one when the current
+workspace's main view has painted with the data it draws (`view-shown`; the rest of the
+session may still be loading) and one when all of the session's data has loaded, every
+job has ended and the main view has painted (`session-shown`), each with the
 seconds since the process started and the CPU seconds it has used (`cpu=`: what the
 start costs, whatever else the machine is doing); with the variable set to `exit` it then quits. The
 benchmark reads the lines as they come, so the figures include the interpreter's start,
@@ -33,7 +35,7 @@ class _FirstPaint(QObject):
     def __init__(self, win, quit_after: bool) -> None:
         super().__init__(win)
         self.win, self.quit_after = win, quit_after
-        self.first = False
+        self.first = self.view_shown = False
         self.poll = QTimer(self)
         self.poll.setInterval(10)
         self.poll.timeout.connect(self._check_loaded)
@@ -45,17 +47,25 @@ class _FirstPaint(QObject):
             self.poll.start()
         return False
 
-    def _check_loaded(self) -> None:
-        w = self.win
-        if w.jobs.jobs or w.session is None or w.data is None:
-            return
-        self.poll.stop()
-        view = w.main_view()
+    def _paint_main_view(self) -> None:
+        view = self.win.main_view()
         view.repaint()
         for pl in (getattr(view, "plotter", None),):
             if pl is not None:
                 pl.render()
         QApplication.processEvents()
+
+    def _check_loaded(self) -> None:
+        w = self.win
+        if w.session is not None and w.loads_shown and not self.view_shown:
+            self.view_shown = True
+            self._paint_main_view()
+            print(f"view-shown {process_age_s():.3f} cpu={time.process_time():.3f} "
+                  f"workspace={w.workspaces.current.name}", flush=True)
+        if w.jobs.jobs or w.session is None or w.data is None:
+            return
+        self.poll.stop()
+        self._paint_main_view()
         print(f"session-shown {process_age_s():.3f} cpu={time.process_time():.3f} "
               f"workspace={w.workspaces.current.name}", flush=True)
         sys.stdout.flush()

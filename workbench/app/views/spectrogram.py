@@ -172,11 +172,15 @@ class SpectrogramView(QWidget):
         self._set_title(f"<b>Spectrogram</b> — {rec.duration_s:.1f} s at {rec.rate} Hz (computing…)")
         token = self._token
         samples, rate = rec.samples, rec.rate
-        self._job = self.jobs.submit(
+        self._job = self.jobs.submit(  # first in the queue: the longest load of a session
             "spectrogram", lambda progress: compute_spectrogram(samples, rate, progress=progress),
             on_done=lambda spec, tk=token: self._spectrogram_ready(spec, tk),
-            on_error=lambda msg: self._set_title(f"<b>Spectrogram</b> — failed: {msg}"))
+            on_error=lambda msg: self._set_title(f"<b>Spectrogram</b> — failed: {msg}"), priority=1)
         self.set_view_range(0.0, min(rec.duration_s, 10.0))
+
+    def computing(self) -> bool:
+        """Whether a spectrogram is being computed."""
+        return self._job is not None and not self._job.done
 
     def _spectrogram_ready(self, spec: Spectrogram, token: int) -> None:
         if token != self._token:
