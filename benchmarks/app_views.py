@@ -24,6 +24,8 @@ Prints:
 
 Runs under a virtual display when there is none (pyvirtualdisplay + Xvfb).
 Run: .venv/bin/python benchmarks/app_views.py [--workspaces]  (only the last part)
+     .venv/bin/python benchmarks/app_views.py --open SESSION  (only the start's times of
+     `pianocg open SESSION`, e.g. a copy of sample_sessions/k545 after `pianocg run`)
 """
 
 from __future__ import annotations
@@ -129,6 +131,13 @@ def main() -> int:
     from workbench.stages import Registry
 
     print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs (other work slows the figures)")
+    if "--open" in sys.argv[1:]:
+        open_pass(Path(sys.argv[sys.argv.index("--open") + 1]))
+        sys.stdout.flush()
+        if display is not None:
+            display.stop()
+            os._exit(0)
+        return 0
     if only_workspaces:
         workspaces_pass()
         print(f"load average {os.getloadavg()[0]:.1f} at the end")
@@ -377,9 +386,9 @@ def second_pass() -> None:
                   f"{(time.perf_counter() - t0) / 10 * 1000:.1f} ms")
 
 
-def startup_times(root: Path, runs: int = 3) -> list[tuple[float, float, float, float]]:
+def startup_times(root: Path, runs: int = 3) -> list[tuple[float, ...]]:
     """(first frame, session shown, the process's CPU seconds to its exit, its CPU seconds
-    to the first frame) from launching
+    to the first frame, main view shown with its data, its CPU seconds to then) from launching
     `pianocg open ROOT`, per run (the first cold for this session's files; the others warm).
     On a loaded machine the wall times stretch; the CPU time says what the run itself cost."""
     import subprocess
@@ -399,7 +408,7 @@ def startup_times(root: Path, runs: int = 3) -> list[tuple[float, float, float, 
             seen = {}
             for line in p.stdout:
                 key = line.split()[0] if line.strip() else ""
-                if key in ("first-frame", "session-shown"):
+                if key in ("first-frame", "view-shown", "session-shown"):
                     seen[key] = time.perf_counter() - t0
                     cpu_at = [w for w in line.split() if w.startswith("cpu=")]
                     if cpu_at:
@@ -410,8 +419,25 @@ def startup_times(root: Path, runs: int = 3) -> list[tuple[float, float, float, 
             ru1 = resource.getrusage(resource.RUSAGE_CHILDREN)
             cpu = (ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime)
             out.append((seen.get("first-frame", float("nan")), seen.get("session-shown", float("nan")), cpu,
-                        seen.get("first-frame cpu", float("nan"))))
+                        seen.get("first-frame cpu", float("nan")), seen.get("view-shown", float("nan")),
+                        seen.get("view-shown cpu", float("nan"))))
     return out
+
+
+def startup_line(runs: list[tuple[float, ...]]) -> str:
+    """The start's figures of `startup_times`: the first run cold, the median of the others."""
+    cold, warm = runs[0], runs[1:]
+    wf, ws_, wc, wfc, wv, wvc = (float(np.median([r[i] for r in warm])) for i in range(6))
+    return (f"pianocg open → first painted frame: cold {cold[0]:.2f} s, warm {wf:.2f} s "
+            f"(median of {len(warm)}); main view shown with its data: cold {cold[4]:.2f} s, warm {wv:.2f} s "
+            f"(CPU {wvc:.2f} s); session shown: cold {cold[1]:.2f} s, warm {ws_:.2f} s; "
+            f"CPU to the first frame {wfc:.2f} s (warm), to the session shown and exit {wc:.2f} s; load average "
+            f"{os.getloadavg()[0]:.1f}")
+
+
+def open_pass(root: Path, runs: int = 4) -> None:
+    """The start's times of `pianocg open ROOT` for a real session (its first launch cold)."""
+    print(f"{root.name}: " + startup_line(startup_times(root, runs)))
 
 
 def workspaces_pass() -> None:
@@ -427,18 +453,10 @@ def workspaces_pass() -> None:
         root = make_session(Path(tmp) / "s", labelled=True)
         write_bvh(root / "out" / "animation.bvh", make_motion(seconds=20.0, rate=120.0))
         if "--motion" in sys.argv[1:]:  # only the playback figures (no launches of `pianocg open`)
-            runs = [(float("nan"),) * 4] * 2
+            runs = [(float("nan"),) * 6] * 2
         else:
             runs = startup_times(root)
-        cold, warm = runs[0], runs[1:]
-        wf = float(np.median([r[0] for r in warm]))
-        ws_ = float(np.median([r[1] for r in warm]))
-        wc = float(np.median([r[2] for r in warm]))
-        wfc = float(np.median([r[3] for r in warm]))
-        print(f"pianocg open → first painted frame: cold {cold[0]:.2f} s, warm {wf:.2f} s "
-              f"(median of {len(warm)}); session shown: cold {cold[1]:.2f} s, warm {ws_:.2f} s; "
-              f"CPU to the first frame {wfc:.2f} s (warm), to the session shown and exit {wc:.2f} s; load average "
-              f"{os.getloadavg()[0]:.1f}")
+        print(startup_line(runs))
         win = MainWindow(root, dialogs=False, workspace="motion")
         win.resize(1600, 1000)
         win.show()
