@@ -24,8 +24,9 @@ Prints:
 
 Runs under a virtual display when there is none (pyvirtualdisplay + Xvfb).
 Run: .venv/bin/python benchmarks/app_views.py [--workspaces]  (only the last part)
-     .venv/bin/python benchmarks/app_views.py --open SESSION  (only the start's times of
-     `pianocg open SESSION`, e.g. a copy of sample_sessions/k545 after `pianocg run`)
+     .venv/bin/python benchmarks/app_views.py --open SESSION [--workspace NAME]  (only the
+     start's times of `pianocg open SESSION`, e.g. a copy of sample_sessions/k545 after
+     `pianocg run`, opening in workspace NAME)
 """
 
 from __future__ import annotations
@@ -132,7 +133,8 @@ def main() -> int:
 
     print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs (other work slows the figures)")
     if "--open" in sys.argv[1:]:
-        open_pass(Path(sys.argv[sys.argv.index("--open") + 1]))
+        ws = sys.argv[sys.argv.index("--workspace") + 1] if "--workspace" in sys.argv else None
+        open_pass(Path(sys.argv[sys.argv.index("--open") + 1]), workspace=ws)
         sys.stdout.flush()
         if display is not None:
             display.stop()
@@ -386,7 +388,7 @@ def second_pass() -> None:
                   f"{(time.perf_counter() - t0) / 10 * 1000:.1f} ms")
 
 
-def startup_times(root: Path, runs: int = 3) -> list[tuple[float, ...]]:
+def startup_times(root: Path, runs: int = 3, workspace: str | None = None) -> list[tuple[float, ...]]:
     """(first frame, session shown, the process's CPU seconds to its exit, its CPU seconds
     to the first frame, main view shown with its data, its CPU seconds to then) from launching
     `pianocg open ROOT`, per run (the first cold for this session's files; the others warm).
@@ -398,6 +400,9 @@ def startup_times(root: Path, runs: int = 3) -> list[tuple[float, ...]]:
     exe = Path(sys.executable).parent / "pianocg"
     out = []
     with tempfile.TemporaryDirectory() as cfg:
+        if workspace is not None:  # the app opens in the workspace it remembers
+            (Path(cfg) / "PianoCG").mkdir()
+            (Path(cfg) / "PianoCG" / "Workbench.conf").write_text(f"[workspaces]\ncurrent={workspace}\n")
         env = dict(os.environ, PIANOCG_REPORT_FIRST_PAINT="exit", QT_QPA_PLATFORM="xcb",
                    XDG_CONFIG_HOME=cfg)  # the settings of these runs stay out of the user's
         for _ in range(runs):
@@ -435,9 +440,11 @@ def startup_line(runs: list[tuple[float, ...]]) -> str:
             f"{os.getloadavg()[0]:.1f}")
 
 
-def open_pass(root: Path, runs: int = 4) -> None:
-    """The start's times of `pianocg open ROOT` for a real session (its first launch cold)."""
-    print(f"{root.name}: " + startup_line(startup_times(root, runs)))
+def open_pass(root: Path, runs: int = 4, workspace: str | None = None) -> None:
+    """The start's times of `pianocg open ROOT` for a real session (its first launch cold),
+    in `workspace` (default: Motion, what a first start opens)."""
+    print(f"{root.name}, {workspace or 'motion'} workspace: "
+          + startup_line(startup_times(root, runs, workspace)))
 
 
 def workspaces_pass() -> None:

@@ -55,9 +55,16 @@ class _FirstPaint(QObject):
                 pl.render()
         QApplication.processEvents()
 
+    def _main_view_drawn(self) -> bool:
+        """Whether the main view has what it draws (the spectrogram: its image too)."""
+        w = self.win
+        if w.workspaces.current.main == "spectrogram" and w.data.audio is not None:
+            return w.spectrogram.has_image()
+        return True
+
     def _check_loaded(self) -> None:
         w = self.win
-        if w.session is not None and w.loads_shown and not self.view_shown:
+        if w.session is not None and w.loads_shown and not self.view_shown and self._main_view_drawn():
             self.view_shown = True
             self._paint_main_view()
             print(f"view-shown {process_age_s():.3f} cpu={time.process_time():.3f} "
@@ -66,6 +73,10 @@ class _FirstPaint(QObject):
             return
         self.poll.stop()
         self._paint_main_view()
+        if not self.view_shown:  # everything came at once
+            self.view_shown = True
+            print(f"view-shown {process_age_s():.3f} cpu={time.process_time():.3f} "
+                  f"workspace={w.workspaces.current.name}", flush=True)
         print(f"session-shown {process_age_s():.3f} cpu={time.process_time():.3f} "
               f"workspace={w.workspaces.current.name}", flush=True)
         sys.stdout.flush()
