@@ -93,7 +93,7 @@ def _try(data: ViewData, what: str, fn) -> Any:
 # (the trajectories view: the capture it shows first, see `first_kinds`).
 VIEW_KINDS = {
     "playback": ("animation", "markers", "synced", "score", "onsets"),
-    "spectrogram": ("audio", "score", "onsets"),
+    "spectrogram": ("audio",),  # its image comes last anyway: the rest in one go
     "score": ("score", "onsets", "fingering"),
 }
 

@@ -468,7 +468,7 @@ class MainWindow(QMainWindow):
             self._refresh_panels()
 
         self.jobs.submit("loading stages", lambda _p: registry_.ordered(), on_done=done,
-                         on_error=self.show_error)
+                         on_error=lambda m: (self.show_error(m), done(None)))
 
     def _open_dialog(self) -> None:
         d = QFileDialog.getExistingDirectory(self, "Open session folder")
@@ -630,7 +630,8 @@ class MainWindow(QMainWindow):
                 on_error=lambda m: (failed("first", m), load_rest()))
         else:
             load_rest()
-        self._refresh_panels()
+        if self.pipeline.session is session:  # else the stages' load refreshes the panels
+            self._refresh_panels()
 
     def _show_audio(self, rec) -> None:
         """The spectrogram of `rec`, unless it shows (or is computing) that one already."""
