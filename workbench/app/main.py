@@ -450,8 +450,7 @@ class MainWindow(QMainWindow):
         self.selected_event = None
         ws = self.workspaces.current
         self.setWindowTitle(f"{s.name} — {APP_NAME}" + (f" [{ws.title}]" if ws is not None else ""))
-        self.reload()
-        self._load_stages(s)
+        self.reload(then=lambda: self._load_stages(s))  # the stages after the main view's part
         return True
 
     def _load_stages(self, s: Session) -> None:
@@ -577,11 +576,14 @@ class MainWindow(QMainWindow):
             self.playback.set_time(was)
             self._jobs_changed()
 
-    def reload(self) -> None:
-        """Reload every artefact the views draw (in workers) and the panels' state. The
-        audio comes first on its own, so the spectrogram (the longest to compute) starts
-        while the rest loads; then what the workspace's main view draws, shown as soon as
-        it is there; then the rest, and the views get everything."""
+    def reload(self, then=None) -> None:
+        """Reload every artefact the views draw (in workers) and the panels' state, in
+        the order the workspace needs them: what its main view draws first, shown as soon
+        as it is there; then the rest, and the views get everything. The audio loads on
+        its own first; its spectrogram (the longest to compute) starts at once when the
+        main view is the spectrogram, else once the main view's part is shown (so it does
+        not compete with that part's load). `then` runs when the first part has loaded
+        (at once without one): other work that should not compete with it."""
         if self.session is None:
             self._refresh_panels()
             return
@@ -596,7 +598,7 @@ class MainWindow(QMainWindow):
             if token != self._load_token:
                 return
             parts[part] = d
-            if part == "audio":
+            if part == "audio" and not defer_spectrogram:
                 self._show_audio(d.audio)
             if "audio" not in parts:
                 return
@@ -608,6 +610,7 @@ class MainWindow(QMainWindow):
             elif "first" in parts and not parts.get("first_shown"):
                 parts["first_shown"] = True
                 self._loaded(merged(parts["audio"], copy.copy(parts["first"])))
+                self._show_audio(parts["audio"].audio)
 
         def failed(part: str, msg: str) -> None:
             self.show_error(msg)
@@ -622,14 +625,20 @@ class MainWindow(QMainWindow):
         self.jobs.submit("loading audio", lambda _p: load_audio(session),
                          on_done=lambda d: arrived("audio", d), on_error=lambda m: failed("audio", m),
                          priority=1)
+        def after_first() -> None:
+            load_rest()
+            if then is not None:
+                then()
+
         wanted = tuple(k for k in first if k != "audio")
+        defer_spectrogram = bool(wanted)
         if wanted:
             self._load_job = self.jobs.submit(
                 "loading " + ", ".join(wanted), lambda p: load_view_data(session, p, only=wanted),
-                on_done=lambda d: (arrived("first", d), load_rest()),
-                on_error=lambda m: (failed("first", m), load_rest()))
+                on_done=lambda d: (arrived("first", d), after_first()),
+                on_error=lambda m: (failed("first", m), after_first()))
         else:
-            load_rest()
+            after_first()
         if self.pipeline.session is session:  # else the stages' load refreshes the panels
             self._refresh_panels()
 
