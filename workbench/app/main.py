@@ -609,8 +609,7 @@ class MainWindow(QMainWindow):
                 self._loaded(data)
             elif "first" in parts and not parts.get("first_shown"):
                 parts["first_shown"] = True
-                self._loaded(merged(parts["audio"], copy.copy(parts["first"])))
-                self._show_audio(parts["audio"].audio)
+                self._loaded(merged(parts["audio"], copy.copy(parts["first"])))  # starts the spectrogram
 
         def failed(part: str, msg: str) -> None:
             self.show_error(msg)
@@ -625,6 +624,7 @@ class MainWindow(QMainWindow):
         self.jobs.submit("loading audio", lambda _p: load_audio(session),
                          on_done=lambda d: arrived("audio", d), on_error=lambda m: failed("audio", m),
                          priority=1)
+
         def after_first() -> None:
             load_rest()
             if then is not None:
