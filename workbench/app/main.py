@@ -580,10 +580,10 @@ class MainWindow(QMainWindow):
         """Reload every artefact the views draw (in workers) and the panels' state, in
         the order the workspace needs them: what its main view draws first, shown as soon
         as it is there; then the rest, and the views get everything. The audio loads on
-        its own first; its spectrogram (the longest to compute) starts at once when the
-        main view is the spectrogram, else once the main view's part is shown (so it does
-        not compete with that part's load). `then` runs when the first part has loaded
-        (at once without one): other work that should not compete with it."""
+        its own first and its spectrogram (the longest to compute) starts at once (its
+        resampling and FFTs leave the interpreter free for the loads much of the time).
+        `then` runs when the first part has loaded (at once without one): other work that
+        should not compete with it."""
         if self.session is None:
             self._refresh_panels()
             return
@@ -598,7 +598,7 @@ class MainWindow(QMainWindow):
             if token != self._load_token:
                 return
             parts[part] = d
-            if part == "audio" and not defer_spectrogram:
+            if part == "audio":
                 self._show_audio(d.audio)
             if "audio" not in parts:
                 return
@@ -609,7 +609,7 @@ class MainWindow(QMainWindow):
                 self._loaded(data)
             elif "first" in parts and not parts.get("first_shown"):
                 parts["first_shown"] = True
-                self._loaded(merged(parts["audio"], copy.copy(parts["first"])))  # starts the spectrogram
+                self._loaded(merged(parts["audio"], copy.copy(parts["first"])))
 
         def failed(part: str, msg: str) -> None:
             self.show_error(msg)
@@ -631,7 +631,6 @@ class MainWindow(QMainWindow):
                 then()
 
         wanted = tuple(k for k in first if k != "audio")
-        defer_spectrogram = bool(wanted)
         if wanted:
             self._load_job = self.jobs.submit(
                 "loading " + ", ".join(wanted), lambda p: load_view_data(session, p, only=wanted),
