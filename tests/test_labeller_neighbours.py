@@ -278,3 +278,83 @@ def test_method_choice_keeps_the_link_and_cluster_method_in_a_tie():
     assert pick_method({"neighbours": 0.928, "model": 0.944}) == "model"
     assert pick_method({"neighbours": 0.85754, "model": 0.85754 - TIE_SHARE / 2}) == "model"
     assert pick_method({"neighbours": 0.5}) == "neighbours"
+
+
+def _turned_while_hidden(params):
+    """Markers 0–3 one rigid segment (all each other's neighbours, linked), 4–5 apart.
+    Marker 3 is hidden from frame 50 on; the segment turns 45° about marker 1 over
+    frames 50–150 (marker 0 followed by its motion, its template not renewed with only
+    two neighbours placed); marker 0 is hidden over frames 150–179 and comes back where
+    it was. Returns (slots of marker 0 from frame 185, its point index)."""
+    from pianocg_plugins.labeller.ntrack import NeighbourTracker
+
+    F = 240
+    base = np.array([[30.0, 150, 1000], [0, 0, 1000], [60, 0, 1000], [30, 60, 1050],
+                     [1000, 0, 0], [1100, 0, 0]])
+    ang = np.radians(45.0) * np.clip((np.arange(F) - 50) / 100.0, 0, 1)
+    c, s = np.cos(ang), np.sin(ang)
+    R = np.zeros((F, 3, 3))
+    R[:, 0, 0], R[:, 0, 1], R[:, 1, 0], R[:, 1, 1], R[:, 2, 2] = c, -s, s, c, 1.0
+    pos = np.repeat(base[None], F, axis=0)
+    pos[:, :4] = np.einsum("fij,kj->fki", R, base[:4] - base[1]) + base[1]
+    seen = np.ones((F, 6), dtype=bool)
+    seen[50:, 3] = False
+    seen[150:180, 0] = False
+    pts = np.zeros((F, 6, 3))
+    npts = seen.sum(axis=1).astype(np.int64)
+    col = np.full((F, 6), -1)
+    for f in range(F):
+        idx = np.flatnonzero(seen[f])
+        pts[f, :len(idx)] = pos[f, idx]
+        col[f, idx] = np.arange(len(idx))
+    nbr = np.full((6, 6), -1, dtype=np.int64)
+    nb_len = np.zeros((6, 6))
+    for m in range(4):
+        others = [o for o in range(4) if o != m]
+        nbr[m, :3] = others
+        nb_len[m, :3] = np.linalg.norm(base[others] - base[m], axis=1)
+    nb_tol = np.where(nb_len > 0, 1.0, 0.0)
+    tr = NeighbourTracker(pts, npts, nbr, base, params, nb_len, nb_tol)
+    tr.seed(0, np.arange(6))
+    slot = tr.run(0, F)
+    return slot[185:, 0], col[185:, 0]
+
+
+def test_a_marker_back_after_its_segment_turned_is_found_from_its_neighbours_offsets():
+    """A marker hidden after its segment turned, with too few neighbours seen for a rigid
+    fit, is found again from its neighbours' offsets to it when it was last seen (its
+    template, from before the turn, puts it ~115 mm off); with that prediction off it
+    stays lost."""
+    from pianocg_plugins.labeller.ntrack import NTrackParams
+
+    got, want = _turned_while_hidden(NTrackParams())
+    assert (got == want).all()
+    got, _ = _turned_while_hidden(NTrackParams(off_age=0))
+    assert (got < 0).all()
+
+
+def test_an_offset_placed_point_nearer_another_lost_markers_prediction_is_given_back():
+    """Step 3b keeps a point only when it keeps ≥ 2 model links, breaks none, and lies
+    nearer its own prediction than any other unplaced marker's."""
+    from pianocg_plugins.labeller.ntrack import _off_accept
+
+    cur = np.array([[0.0, 0, 0], [100.0, 0, 0], [0, 100.0, 0], [0, 0, 0]])
+    cur_ok = np.array([False, True, True, False])
+    nbr = np.full((4, 6), -1, dtype=np.int64)
+    nbr[0, :2] = [1, 2]
+    nb_len = np.zeros((4, 6))
+    nb_len[0, :2] = 100.0
+    nb_tol = np.where(nb_len > 0, 1.0, 0.0)
+    pts = np.array([[1.0, 0, 0]])
+
+    def accepted(pred0, pred3, pts=pts):
+        pred = np.array([pred0, [0, 0, 0], [0, 0, 0], pred3], float)
+        sol = np.array([0, -1, -1, -1], dtype=np.int64)
+        free = np.zeros(1, dtype=bool)
+        _off_accept(np.array([0]), 1, sol, pred, pts, free, nbr, nb_len, nb_tol, cur, cur_ok, 3.0, 0.0, 2.0, 2,
+                    np.array([0, 3]), 2)
+        return sol[0] == 0 and not free[0]
+
+    assert accepted([0, 0, 0], [30, 30, 0])
+    assert not accepted([8, 8, 0], [1, 1, 0])          # marker 3's point rather
+    assert not accepted([40, 0, 0], [90, 90, 0], pts=np.array([[40.0, 0, 0]]))   # breaks a link

@@ -18,6 +18,11 @@ The labeller's tracker for captures of any marker set (the default method). Per 
    `nb_gate_mm` (+ `nb_grow_mm` per frame missing, up to `nb_max_mm`); with no
    neighbour placed, a marker coasts at its last place with a gate growing by
    `coast_grow_mm` per frame;
+   a marker still unplaced with fewer than 3 neighbours placed and a template ≥ 30
+   frames old (the body turned since) is predicted from its placed neighbours' offsets
+   to it at the last frame both were placed, on the points left, and keeps a point only
+   when it keeps two model links, breaks none, and is no other unplaced marker's better
+   (`off_*` parameters);
 4. **re-identification from left-over points** — a marker still unplaced takes a point
    that no marker has taken for a few frames running (not a ghost) when it is the only
    such point keeping the marker's model links to its placed neighbours, and the marker
@@ -106,6 +111,18 @@ class NTrackParams:
     # point to any unplaced neighbour that breaks none of its links (guitar_pick1
     # 98.9 → 96.6 %)
     swap_check: bool = True
+    # offset prediction (step 3b): a marker still unplaced after step 3, with fewer than
+    # 3 neighbours placed and a template at least `off_age` frames old, is predicted from
+    # each placed neighbour's offset to it at the last frame both were placed (averaged),
+    # within `off_rad` × the re-acquisition radius but at most `off_sep` × its nearest
+    # linked neighbour's distance (a pair nearer than the radius cannot be told apart:
+    # a finger's markers 15 mm apart); it keeps the point only when the point keeps at
+    # least `off_links` of its model links and breaks none (judged as in step 4), and
+    # lies nearer its prediction than any other unplaced marker's (0: off)
+    off_age: int = 30
+    off_rad: float = 1.5
+    off_sep: float = 0.7
+    off_links: int = 2
 
 
 @nb.njit(cache=True)
@@ -242,6 +259,57 @@ def _solve(rows, nr, pred, rad, pts_f, npts_f, free, sol_p):
     for i in range(k):
         sol_p[rows[sr[i]]] = sc[i]
         free[sc[i]] = False
+
+
+@nb.njit(cache=True)
+def off_predict(m, nbr, off, off_ok, cur, cur_ok, out):
+    """Marker m's place from its placed neighbours' offsets to it at the last frame
+    both were placed (`off`), averaged. Writes `out`; returns how many it used."""
+    n = 0
+    for i in range(3):
+        out[i] = 0.0
+    for k in range(nbr.shape[1]):
+        o = nbr[m, k]
+        if o < 0 or not cur_ok[o] or not off_ok[m, k]:
+            continue
+        for i in range(3):
+            out[i] += cur[o, i] + off[m, k, i]
+        n += 1
+    if n > 0:
+        for i in range(3):
+            out[i] /= n
+    return n
+
+
+@nb.njit(cache=True)
+def _off_accept(rows, nr, sol, pred, pts_f, free, nbr, nb_len, nb_tol, cur, cur_ok, tol, rel, slack, min_links,
+                others, n_others):
+    """Markers rows[:nr] placed from offsets give back a point that breaks one of their
+    model links (`_links_hold`), keeps fewer than min_links, or lies nearer the
+    prediction of another unplaced marker of others[:n_others] (its point, not theirs)."""
+    for a in range(nr):
+        m = rows[a]
+        p = sol[m]
+        if p < 0:
+            continue
+        good, bad = _links_hold(m, p, pts_f, nbr, nb_len, nb_tol, cur, cur_ok, tol, rel, slack)
+        worse = False
+        dm = 0.0
+        for i in range(3):
+            dm += (pts_f[p, i] - pred[m, i]) ** 2
+        for b in range(n_others):
+            q = others[b]
+            if q == m or cur_ok[q]:
+                continue
+            dq = 0.0
+            for i in range(3):
+                dq += (pts_f[p, i] - pred[q, i]) ** 2
+            if dq < dm:
+                worse = True
+                break
+        if bad > 0 or good < min_links or worse:
+            free[p] = True
+            sol[m] = -1
 
 
 @nb.njit(cache=True)
@@ -414,7 +482,7 @@ def take_left_over(rows, nr, pts_f, n, free, age, min_age, nbr, nb_len, nb_tol, 
 
 @nb.njit(cache=True, nogil=True)
 def run(f_a, f_b, pts, npts, out_slot, nbr, nb_len, nb_tol, x_last, vel, last_f, tmpl_self, tmpl_nb, tmpl_ok, prm, reid_last,
-        age_p):
+        age_p, tmpl_f, off, off_ok):
     """Track frames f_a..f_b-1 (state arrays updated in place; age_p: the free ages
     of the previous frame's points, `free_ages`). Returns the frame to
     re-identify (the caller then calls again from it), or f_b when done."""
@@ -425,6 +493,10 @@ def run(f_a, f_b, pts, npts, out_slot, nbr, nb_len, nb_tol, x_last, vel, last_f,
     hard, tscale, tslack = prm[12], prm[13], prm[14]
     flinks, fage, ftol, frel, fslack = prm[15], prm[16], prm[17], prm[18], prm[19]
     swap_on = prm[20]
+    off_age, off_rad, off_sep, off_links = prm[21], prm[22], prm[23], prm[24]
+    rows2 = np.zeros(M, dtype=np.int64)
+    pred2 = np.zeros((M, 3))
+    rad2 = np.zeros(M)
     S = pts.shape[1]
     age = np.zeros(S, dtype=np.int64)
     pred = np.zeros((M, 3))
@@ -436,6 +508,7 @@ def run(f_a, f_b, pts, npts, out_slot, nbr, nb_len, nb_tol, x_last, vel, last_f,
     rows = np.zeros(M, dtype=np.int64)
     free = np.zeros(S, dtype=np.bool_)
     tmp = np.zeros(3)
+    tmp2 = np.zeros(3)
     for f in range(f_a, f_b):
         n = npts[f]
         pts_f = pts[f]
@@ -491,11 +564,23 @@ def run(f_a, f_b, pts, npts, out_slot, nbr, nb_len, nb_tol, x_last, vel, last_f,
         for m in range(M):
             fresh[m] = not cur_ok[m]
         nr = 0
+        nr2 = 0
         for m in range(M):
             if cur_ok[m]:
                 continue
             gap = f - last_f[m]
             k, res = nb_predict(m, nbr, tmpl_self, tmpl_nb, tmpl_ok, cur, cur_ok, tmp)
+            if k < 3 and off_age > 0 and f - tmpl_f[m] >= off_age and last_f[m] > NEVER:
+                # (for step 3b, should the template's prediction find no point)
+                if off_predict(m, nbr, off, off_ok, cur, cur_ok, tmp2) > 0:
+                    for i in range(3):
+                        pred2[m, i] = tmp2[i]
+                    rad2[m] = min(off_rad * (nbg + nbgrow * min(gap, 1000)), nbmax)
+                    for kk in range(K):
+                        if nbr[m, kk] >= 0 and nb_len[m, kk] > 0:
+                            rad2[m] = min(rad2[m], off_sep * nb_len[m, kk])
+                    rows2[nr2] = m
+                    nr2 += 1
             if k > 0:
                 for i in range(3):
                     pred[m, i] = tmp[i]
@@ -511,6 +596,21 @@ def run(f_a, f_b, pts, npts, out_slot, nbr, nb_len, nb_tol, x_last, vel, last_f,
             rows[nr] = m
             nr += 1
         _solve(rows, nr, pred, rad, pts_f, n, free, sol)
+        # 3b. markers left unplaced predicted from their neighbours' offsets, on the
+        # points left, keeping their links and no other marker's point
+        nw = 0
+        for a in range(nr2):
+            m = rows2[a]
+            if sol[m] < 0:
+                for i in range(3):
+                    pred[m, i] = pred2[m, i]
+                rad[m] = rad2[m]
+                rows2[nw] = m
+                nw += 1
+        if nw > 0:
+            _solve(rows2, nw, pred, rad, pts_f, n, free, sol)
+            _off_accept(rows2, nw, sol, pred, pts_f, free, nbr, nb_len, nb_tol, cur, cur_ok, ftol, frel, fslack,
+                        off_links, rows, nr)
         _commit(rows, nr, sol, pts_f, cur, cur_ok)
         # 4. re-identification of the markers still unplaced from long-free points
         free_ages(pts_f, n, free, pts[f - 1] if f > 0 else pts_f, npts[f - 1] if f > 0 else 0, age_p, gate, age)
@@ -552,7 +652,14 @@ def run(f_a, f_b, pts, npts, out_slot, nbr, nb_len, nb_tol, x_last, vel, last_f,
                         dd += (cur[m, i] - cur[o, i]) ** 2
                     if abs(np.sqrt(dd) - nb_len[m, k]) > tscale * nb_tol[m, k] + tslack:
                         bad += 1
+            for k in range(K):
+                o = nbr[m, k]
+                if o >= 0 and cur_ok[o]:
+                    off_ok[m, k] = True
+                    for i in range(3):
+                        off[m, k, i] = cur[m, i] - cur[o, i]
             if cnt >= 3 and 3 * bad <= cnt:
+                tmpl_f[m] = f
                 for i in range(3):
                     tmpl_self[m, i] = cur[m, i]
                 for k in range(K):
@@ -592,9 +699,14 @@ class NeighbourTracker:
                              p.coast_grow_mm, p.coast_max_mm, p.lost_share, p.lost_frames, p.reid_every,
                              p.smooth_mm, p.hard_mm, p.template_tol, p.template_slack_mm,
                              p.free_links, p.free_age, p.free_tol, p.free_rel, p.free_slack_mm,
-                             float(p.swap_check)], float)
+                             float(p.swap_check), p.off_age, p.off_rad, p.off_sep, p.off_links], float)
         self.age_p = np.full(pts.shape[1], -1, dtype=np.int64)
         self.reid_last = np.array([-10 ** 9], dtype=np.int64)
+        # frame each template was renewed (the reference pose's: never) and each
+        # neighbour's offset to the marker at the last frame both were placed
+        self.tmpl_f = np.full(M, NEVER, dtype=np.int64)
+        self.off = np.zeros(self.nbr.shape + (3,))
+        self.off_ok = np.zeros(self.nbr.shape, dtype=np.bool_)
 
     def seed(self, f: int, slots: np.ndarray, only_lost: bool = False) -> int:
         """Markers found at frame f (slots: marker → point, -1 none) become tracked from
@@ -614,7 +726,8 @@ class NeighbourTracker:
         f = f_a
         while f < f_b:
             f = run(f, f_b, self.pts, self.npts, self.slot, self.nbr, self.nb_len, self.nb_tol, self.x_last, self.vel, self.last_f,
-                    self.tmpl_self, self.tmpl_nb, self.tmpl_ok, self.prm, self.reid_last, self.age_p)
+                    self.tmpl_self, self.tmpl_nb, self.tmpl_ok, self.prm, self.reid_last, self.age_p,
+                    self.tmpl_f, self.off, self.off_ok)
             if f < f_b and reidentify is not None:
                 s = reidentify(f)
                 n = self.seed(f, s, only_lost=True) if s is not None else 0
