@@ -91,8 +91,13 @@ class JobManager(QObject):
 
     def submit(self, title: str, fn: Callable[[Progress], Any],
                on_done: Callable[[Any], None] | None = None,
-               on_error: Callable[[str], None] | None = None, priority: int = 0) -> Job:
-        """Run `fn` in the pool; a higher `priority` starts before queued jobs of a lower one."""
+               on_error: Callable[[str], None] | None = None, priority: int = 0,
+               on_finished: Callable[[Job], None] | None = None) -> Job:
+        """Run `fn` in the pool; a higher `priority` starts before queued jobs of a lower one.
+        `on_finished(job)` runs after `on_done` / `on_error`, once the job has ended. Every
+        callback is connected here, before the job starts: a job that ends at once emits
+        its signals before a caller could connect to them, and a signal from the pool's
+        thread reaches only the connections made before it was emitted."""
         job = Job(title, fn, self)
 
         def progressed(f: float, m: str) -> None:
@@ -120,6 +125,8 @@ class JobManager(QObject):
         job.succeeded.connect(succeeded)
         job.failed.connect(failed)
         job.finished.connect(finished)
+        if on_finished is not None:
+            job.finished.connect(lambda: on_finished(job))
         self.jobs.append(job)
         self.started.emit(job)
         self.changed.emit()

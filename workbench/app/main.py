@@ -679,8 +679,7 @@ class MainWindow(QMainWindow):
                     self._refresh_panels()
 
         self._status_job = self.jobs.submit("checking session state", compute, on_done=done,
-                                            on_error=self.show_error)
-        self._status_job.finished.connect(lambda j=self._status_job: finished(j))
+                                            on_error=self.show_error, on_finished=finished)
 
     def _loaded(self, data: ViewData) -> None:
         """Hand the loaded data to the views (twice per load: the main view's part, then
@@ -1162,8 +1161,8 @@ class MainWindow(QMainWindow):
 
         job = self.jobs.submit(f"re-solve {stage}",
                                lambda p: live_solve(session, stage, cache, p, params),
-                               on_done=done, on_error=lambda m: self._run_failed(stage, m))
-        job.finished.connect(finished)
+                               on_done=done, on_error=lambda m: self._run_failed(stage, m),
+                               on_finished=lambda _job: finished())
         self._live_job = job
 
     def run_stage(self, name: str, force: bool = False) -> None:
@@ -1187,12 +1186,12 @@ class MainWindow(QMainWindow):
                 return rec
             return session.run_stage(name, progress=progress, force=force)
 
+        self.pipeline.set_running(name, True, 0.0)
         job = self.jobs.submit(f"run {name}", run,
                                on_done=lambda rec: self._after_run(name, rec=rec),
-                               on_error=lambda m: self._run_failed(name, m))
+                               on_error=lambda m: self._run_failed(name, m),
+                               on_finished=lambda _job, n=name: self._stage_finished(n))
         self._stage_jobs[name] = job
-        job.finished.connect(lambda n=name: self._stage_finished(n))
-        self.pipeline.set_running(name, True, 0.0)
 
     def _stage_finished(self, name: str) -> None:
         self._stage_jobs.pop(name, None)
