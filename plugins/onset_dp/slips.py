@@ -32,8 +32,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .dp import solve_dp
-from .tempo import expected_times
+from .tempo import expected_times, resolve_run
 
 START_SHARE = 0.75  # the run's first gap is off by more than this share of its local gap
 BACK_SHARE = 0.15  # … and the drift comes back within this share of that within MAX_RUN
@@ -146,14 +145,8 @@ def slip_check(frames: np.ndarray, w: np.ndarray, n: np.ndarray, event_set: np.n
         local = np.where(np.isfinite(local), local, 1e-3)
         tol = np.maximum(tol_share * local, tol_min_s)
         tt = (np.arange(f_lo, f_hi + 1) - 0.5) * hop_s
-        si = event_set[ev]
-        W = w[si, f_lo:f_hi + 1].astype(np.float64) - noise * n[si, f_lo:f_hi + 1]
         dev = np.abs(tt[None, :] - e[:, None]) - tol[:, None]
         near = np.abs(tt[None, :] - e[:, None]) / local[:, None]
         pen = weight * np.maximum(dev, 0.0) / local[:, None] + pull * near
-        loc, _ = solve_dp((W - pen).astype(np.float32), np.zeros_like(W, dtype=np.float32),
-                          np.arange(len(ev)), 0.0, skip_cost, g[ev])
-        new = np.where(loc >= 0, loc + f_lo, -1)
-        moved += int(np.sum(new != out[ev]))
-        out[ev] = new
+        moved += resolve_run(out, ev, f_lo, f_hi, w, n, event_set, noise, skip_cost, g, pen)
     return out, moved

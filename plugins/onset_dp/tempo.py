@@ -114,6 +114,22 @@ def _expected(times, nominal, m, side, idx, exp, slope):
     return exp, slope
 
 
+def resolve_run(out: np.ndarray, ev: np.ndarray, f_lo: int, f_hi: int, w: np.ndarray,
+                n: np.ndarray, event_set: np.ndarray, noise: float, skip_cost: float,
+                gap: np.ndarray, penalty: np.ndarray) -> int:
+    """Solve the events `ev` again by the DP inside frames `f_lo`..`f_hi` on their weight
+    W − noise·n minus `penalty` (len(ev) × frames), writing their new frames (−1: skipped)
+    into `out`; returns how many moved. The tempo check and the slip check share it."""
+    si = event_set[ev]
+    W = w[si, f_lo:f_hi + 1].astype(np.float64) - noise * n[si, f_lo:f_hi + 1]
+    loc, _ = solve_dp((W - penalty).astype(np.float32), np.zeros_like(W, dtype=np.float32),
+                      np.arange(len(ev)), 0.0, skip_cost, gap[ev])
+    new = np.where(loc >= 0, loc + f_lo, -1)
+    moved = int(np.sum(new != out[ev]))
+    out[ev] = new
+    return moved
+
+
 def tempo_check(frames: np.ndarray, w: np.ndarray, n: np.ndarray, event_set: np.ndarray,
                 noise: float, skip_cost: float | None, gap: np.ndarray, nominal_s: np.ndarray,
                 hop_s: float, *, m: int = 6, tol_share: float = 0.5, tol_min_s: float = 0.04,
@@ -167,15 +183,9 @@ def tempo_check(frames: np.ndarray, w: np.ndarray, n: np.ndarray, event_set: np.
         if len(ev) == 0 or f_hi - f_lo + 1 <= int(g[ev[1:]].sum()) + 1:
             continue
         tt = (np.arange(f_lo, f_hi + 1) - 0.5) * hop_s
-        s_ = event_set[ev]
-        W = w[s_, f_lo:f_hi + 1].astype(np.float64) - noise * n[s_, f_lo:f_hi + 1]
         e = np.where(np.isfinite(exp[ev]), exp[ev], np.nan)
         dev = np.abs(tt[None, :] - e[:, None]) - tol[ev][:, None]
         pen = weight * np.maximum(dev, 0.0) / np.maximum(local[ev], 1e-3)[:, None]
         pen = np.where(np.isfinite(pen) & far[ev][:, None], pen, 0.0)  # only suspects
-        loc, _ = solve_dp((W - pen).astype(np.float32), np.zeros_like(W, dtype=np.float32),
-                          np.arange(len(ev)), 0.0, skip_cost, g[ev])
-        new = np.where(loc >= 0, loc + f_lo, -1)
-        moved += int(np.sum(new != out[ev]))
-        out[ev] = new
+        moved += resolve_run(out, ev, f_lo, f_hi, w, n, event_set, noise, skip_cost, g, pen)
     return out, moved
