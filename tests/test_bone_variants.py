@@ -6,23 +6,15 @@ keystrokes."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import pytest
+
+from blas_kernels import skip_unless_haswell_kernels_run
 
 from pianocg_plugins.bone_solver.variant_check import VARIANT_TOL, compare, run_variants
 
 # a few seconds of music: the exercise's opening (both hands, scales and a chord)
 EVENTS = 28
 KERNELS = ("Haswell", "Sandybridge")
-
-
-def _cpu_has(flag: str) -> bool:
-    try:
-        return any(flag in line.split() for line in Path("/proc/cpuinfo").read_text().splitlines()
-                   if line.startswith("flags"))
-    except OSError:
-        return False
 
 
 def test_compare_sees_a_difference():
@@ -47,8 +39,7 @@ def test_two_blas_kernels_give_the_same_motion():
         pytest.skip("threadpoolctl is not installed")
     if not any(i.get("internal_api") == "openblas" for i in threadpool_info()):
         pytest.skip("numpy's BLAS is not OpenBLAS: OPENBLAS_CORETYPE chooses nothing")
-    if not (_cpu_has("avx2") and _cpu_has("fma")):
-        pytest.skip("this CPU cannot run OpenBLAS's Haswell kernels (no AVX2/FMA)")
+    skip_unless_haswell_kernels_run()
     figs = run_variants(KERNELS, "exercise", EVENTS)
     a, b = (figs[k] for k in KERNELS)
     # each subprocess ran on the kernels asked for

@@ -6,14 +6,11 @@ when the library loads. (Its rigid fits use LAPACK's SVD and least squares.)"""
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
-from test_onset_variants import _cpu_has
+from blas_kernels import hashes_under_two_kernels
 
 ROOT = Path(__file__).resolve().parents[1]
 SESSION = ROOT / "sample_sessions" / "k545"
@@ -37,23 +34,8 @@ print(",".join(map(str, core)), *(hashlib.sha1(np.ascontiguousarray(a).tobytes()
 """
 
 
-def _run(**env: str) -> list[str]:
-    e = dict(os.environ, **env)
-    out = subprocess.run([sys.executable, "-c", SCRIPT, str(SESSION)], env=e, capture_output=True,
-                         text=True, timeout=900)
-    assert out.returncode == 0, out.stderr[-2000:]
-    return out.stdout.split()
-
-
 def test_labelling_is_the_same_under_two_blas_kernels_and_thread_counts():
-    pytest.importorskip("threadpoolctl")
     if not (SESSION / "capture_raw.c3d").exists():
         pytest.skip("the k545 sample session is not built")
-    if not (_cpu_has("avx2") and _cpu_has("fma")):
-        pytest.skip("this CPU cannot run OpenBLAS's Haswell kernels (no AVX2/FMA)")
-    a = _run(OPENBLAS_CORETYPE="Haswell", OPENBLAS_NUM_THREADS="2")
-    b = _run(OPENBLAS_CORETYPE="Sandybridge", OPENBLAS_NUM_THREADS="1")
-    if a[0] == "" or b[0] == "":
-        pytest.skip("numpy's BLAS is not OpenBLAS: OPENBLAS_CORETYPE chooses nothing")
-    assert a[0] == "Haswell" and b[0] == "Sandybridge"  # each ran on the kernel asked for
-    assert a[1:] == b[1:]
+    a, b = hashes_under_two_kernels(SCRIPT, str(SESSION), timeout_s=900)
+    assert a == b

@@ -5,12 +5,7 @@ BLAS threads — in subprocesses, since the kernel is chosen when the library lo
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
-from pathlib import Path
-
-import pytest
+from blas_kernels import hashes_under_two_kernels
 
 SCRIPT = r"""
 import hashlib, numpy as np
@@ -31,29 +26,6 @@ print(",".join(map(str, core)), *(hashlib.sha1(np.ascontiguousarray(a).tobytes()
 """
 
 
-def _cpu_has(flag: str) -> bool:
-    try:
-        return any(flag in line.split() for line in Path("/proc/cpuinfo").read_text().splitlines()
-                   if line.startswith("flags"))
-    except OSError:
-        return False
-
-
-def _run(**env: str) -> list[str]:
-    e = dict(os.environ, **env)
-    out = subprocess.run([sys.executable, "-c", SCRIPT], env=e, capture_output=True, text=True,
-                         timeout=600)
-    assert out.returncode == 0, out.stderr[-2000:]
-    return out.stdout.split()
-
-
 def test_features_are_the_same_under_two_blas_kernels_and_thread_counts():
-    pytest.importorskip("threadpoolctl")
-    if not (_cpu_has("avx2") and _cpu_has("fma")):
-        pytest.skip("this CPU cannot run OpenBLAS's Haswell kernels (no AVX2/FMA)")
-    a = _run(OPENBLAS_CORETYPE="Haswell", OPENBLAS_NUM_THREADS="2")
-    b = _run(OPENBLAS_CORETYPE="Sandybridge", OPENBLAS_NUM_THREADS="1")
-    if a[0] == "" or b[0] == "":
-        pytest.skip("numpy's BLAS is not OpenBLAS: OPENBLAS_CORETYPE chooses nothing")
-    assert a[0] == "Haswell" and b[0] == "Sandybridge"  # each ran on the kernel asked for
-    assert a[1:] == b[1:]
+    a, b = hashes_under_two_kernels(SCRIPT)
+    assert a == b
