@@ -348,19 +348,7 @@ def free_ages(pts_f, n, free, pts_p, n_p, age_p, radius, age):
 @nb.njit(cache=True)
 def _links_hold(m, p, pts_f, nbr, nb_len, nb_tol, cur, cur_ok, tol, rel, slack):
     """(links of marker m to placed neighbours that point p keeps, links it breaks)."""
-    good = 0
-    bad = 0
-    for k in range(nbr.shape[1]):
-        o = nbr[m, k]
-        if o < 0 or not cur_ok[o] or nb_len[m, k] <= 0:
-            continue
-        d2 = 0.0
-        for i in range(3):
-            d2 += (pts_f[p, i] - cur[o, i]) ** 2
-        if abs(np.sqrt(d2) - nb_len[m, k]) <= tol * nb_tol[m, k] + rel * nb_len[m, k] + slack:
-            good += 1
-        else:
-            bad += 1
+    good, bad, _ = _link_fit(m, pts_f[p], -1, nbr, nb_len, nb_tol, cur, cur_ok, tol, rel, slack)
     return good, bad
 
 
