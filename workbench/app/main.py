@@ -593,8 +593,10 @@ class MainWindow(QMainWindow):
         ws = self.workspaces.current
         first = first_kinds(session, ws.main) if ws is not None else ()
         parts: dict[str, ViewData] = {}
+        first_shown = False
 
         def arrived(part: str, d: ViewData) -> None:
+            nonlocal first_shown
             if token != self._load_token:
                 return
             parts[part] = d
@@ -607,8 +609,8 @@ class MainWindow(QMainWindow):
                 if "first" in parts:
                     data = merged(parts["first"], data)
                 self._loaded(data)
-            elif "first" in parts and not parts.get("first_shown"):
-                parts["first_shown"] = True
+            elif "first" in parts and not first_shown:
+                first_shown = True
                 self._loaded(merged(parts["audio"], copy.copy(parts["first"])))
 
         def failed(part: str, msg: str) -> None:

@@ -62,23 +62,24 @@ class _FirstPaint(QObject):
             return w.spectrogram.has_image()
         return True
 
+    def _report(self, moment: str) -> None:
+        print(f"{moment} {process_age_s():.3f} cpu={time.process_time():.3f} "
+              f"workspace={self.win.workspaces.current.name}", flush=True)
+
     def _check_loaded(self) -> None:
         w = self.win
         if w.session is not None and w.loads_shown and not self.view_shown and self._main_view_drawn():
             self.view_shown = True
             self._paint_main_view()
-            print(f"view-shown {process_age_s():.3f} cpu={time.process_time():.3f} "
-                  f"workspace={w.workspaces.current.name}", flush=True)
+            self._report("view-shown")
         if w.jobs.jobs or w.session is None or w.data is None:
             return
         self.poll.stop()
         self._paint_main_view()
         if not self.view_shown:  # everything came at once
             self.view_shown = True
-            print(f"view-shown {process_age_s():.3f} cpu={time.process_time():.3f} "
-                  f"workspace={w.workspaces.current.name}", flush=True)
-        print(f"session-shown {process_age_s():.3f} cpu={time.process_time():.3f} "
-              f"workspace={w.workspaces.current.name}", flush=True)
+            self._report("view-shown")
+        self._report("session-shown")
         sys.stdout.flush()
         if self.quit_after:
             QTimer.singleShot(0, w.close)

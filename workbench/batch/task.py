@@ -99,7 +99,6 @@ class WorkerProgress:
             self._last_sent = now
             self.send("progress", fraction, message)
 
-
     def _cancel_is_set(self) -> bool:
         """Ask the scheduler whether the batch's cancel event (a `distributed.Event` the
         client set) is set, through the worker's own connection: a `distributed.Event`
