@@ -53,6 +53,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from shared_data import dataset  # noqa: E402
 
+from workbench.io.atomic import atomic_write_text  # noqa: E402
+
 warnings.filterwarnings("ignore")
 
 SLIP_S = 0.100  # an event this far off is part of a slip
@@ -233,8 +235,8 @@ def run_synctoolbox(take: Take, cache: Path | None = None) -> tuple[np.ndarray, 
     est = per_event(take, ticks, t_ev)
     if key is not None:
         cache.mkdir(parents=True, exist_ok=True)
-        key.write_text(json.dumps({"times": [None if not np.isfinite(x) else float(x) for x in est],
-                                   "seconds": dt[0], "cpu_seconds": dt[1]}))
+        atomic_write_text(key, json.dumps({"times": [None if not np.isfinite(x) else float(x) for x in est],
+                                           "seconds": dt[0], "cpu_seconds": dt[1]}))
     return est, dt, False
 
 

@@ -202,6 +202,8 @@ def refine(start: LearnedModel, examples: list[tuple[HandTerms, HandTerms]],
     pair, tri, chord = split(acc / steps if steps else theta)
     return LearnedModel(pair - pair.min(), tri - tri.min(), start.weights, start.pairs,
                         start.source, chord - chord.min())
+
+
 def examples_of(score: Score, model: CostModel | None = None) -> list[tuple[HandTerms, HandTerms]]:
     """(free, pinned) hand problems of one fingered score, for `refine`."""
     from .dp import hand_terms
